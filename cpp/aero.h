@@ -1,0 +1,85 @@
+// Simplified aerodynamics of the paper (Force on the Triangular Film, Force on
+// the Cylinder): lift/drag curves, film patches, the two-sub-fan tail and the
+// fuselage's linear and angular resistance. Pure functions of the state.
+#pragma once
+
+#include <array>
+#include <vector>
+
+#include <mujoco/mujoco.h>
+
+namespace patagia {
+
+using Vec3 = std::array<double, 3>;
+
+// Coefficient curves (DESIGN §2.4), all angles in radians.
+struct AeroParams {
+  bool enabled = true;
+  double rho = 1.21;       // air density, kg/m^3 (Table 1)
+  double cl0 = 0.15;       // lift at zero angle of attack
+  double cl_slope = 4.0;   // dCL/dalpha, 1/rad
+  double alpha_stall = 17.0 * 3.14159265358979323846 / 180.0;
+  double stall_sharpness = 50.0;  // M
+  double cd0 = 0.05;
+  double induced = 0.08;   // ki
+  double cd_max = 1.2;
+  double body_cd = 1.0;    // C_D of the fuselage cylinder (eqs. 7-10)
+};
+
+// One flat aerodynamic surface element, fixed in the frame of `body`.
+struct Patch {
+  int body = 0;       // MuJoCo body id carrying the patch
+  Vec3 center{};      // patch centre, body frame
+  Vec3 normal{};      // unit normal, body frame
+  double area = 0.0;  // m^2
+};
+
+// Fan tail at the rear of the fuselage (DESIGN §2.2, eq. 6).
+struct TailPose {
+  double bend = 0.0;    // incidence about the body's y axis, rad
+  double twist = 0.0;   // roll about the fan midline, rad
+  double spread = 1.0;  // fan angle, rad
+};
+
+struct Tail {
+  double radius = 0.0;  // 0 means no tail
+  Vec3 vertex{};        // fan vertex, fuselage frame
+};
+
+// Fuselage cylinder (capsule of cylinder length `length` along body x).
+struct Fuselage {
+  int body = 1;
+  double radius = 0.0;
+  double length = 0.0;
+};
+
+// Lift and drag coefficients at angle of attack alpha (any real value).
+void coefficients(const AeroParams& p, double alpha, double* cl, double* cd);
+
+// eqs. 2-3: force on one flat patch of area `area` and unit normal `normal`
+// moving with velocity `vel`; `forward` is the chord reference direction.
+// Returns the angle of attack used (0 when the patch is still).
+double patch_force(const AeroParams& p, double area, const double normal[3],
+                   const double forward[3], const double vel[3], double force[3]);
+
+// Cut triangle (v0, v1, v2) into n*n equal sub-triangles, appended to `out`.
+void subdivide_triangle(int body, const Vec3& v0, const Vec3& v1, const Vec3& v2,
+                        int n, std::vector<Patch>* out);
+
+// The two sub-fans of the tail for a given pose, in the fuselage frame.
+void tail_patches(const Tail& tail, const TailPose& pose, int body,
+                  std::vector<Patch>* out);
+
+// Velocity (world frame) of a point fixed to `body`, from d->cvel.
+void point_velocity(const mjModel* m, const mjData* d, int body, const double point[3],
+                    double vel[3]);
+
+// Accumulates every aerodynamic force and torque into d->xfrc_applied.
+// Requires positions and velocities computed (mj_step1 or mj_forward).
+// `scratch` holds the tail patches of the current pose.
+void apply_aero(const mjModel* m, mjData* d, const AeroParams& p,
+                const std::vector<Patch>& film_patches, const Tail& tail,
+                const TailPose& pose, const Fuselage& fuselage,
+                std::vector<Patch>* scratch);
+
+}  // namespace patagia

@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Set up a virtual environment with patagia, then run the main job on built-in defaults.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python3 -m venv .venv
+.venv/bin/pip install -q --upgrade pip
+.venv/bin/pip install -q -e ".[all]"
+.venv/bin/patagia genome random --seed 1 > creature.json
+.venv/bin/patagia simulate creature.json
