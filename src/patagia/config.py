@@ -119,6 +119,23 @@ class GAConfig:
 
 
 @dataclass
+class Stage1Config:
+    """Optional energy-holding fitness term added to eq. 11 (DESIGN.md §2.5), off by
+    default; scored from the recorded flight, meant for flights of 30 s or more."""
+
+    energy: bool = False
+    # fitness per metre of energy height z + v²/2g gained from `settle` s to the end
+    energy_weight: float = field(default=1.0, metadata=_rng(0.0, 1e6))
+    settle: float = field(default=5.0, metadata=_rng(0.0, 1e6))  # s
+    power_budget: float = field(default=200.0, metadata=_rng(0.0, 1e9))  # W/kg
+    # fitness lost per W/kg above the budget per second aloft
+    power_weight: float = field(default=1.0, metadata=_rng(0.0, 1e6))
+    attitude_limit: float = field(default=60 * DEG, metadata=_rng(0.0, math.pi))
+    # fitness lost per radian·second of roll or pitch beyond the limit
+    attitude_weight: float = field(default=20.0, metadata=_rng(0.0, 1e6))
+
+
+@dataclass
 class Config:
     genome: GenomeRanges = field(default_factory=GenomeRanges)
     servo: ServoConfig = field(default_factory=ServoConfig)
@@ -126,6 +143,7 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     ga: GAConfig = field(default_factory=GAConfig)
+    stage1: Stage1Config = field(default_factory=Stage1Config)
 
     # ------------------------------------------------------------------ I/O
     def to_dict(self) -> dict[str, Any]:
