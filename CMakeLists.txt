@@ -30,7 +30,7 @@ list(GET MUJOCO_LIB 0 MUJOCO_LIB)
 message(STATUS "MuJoCo: ${MUJOCO_LIB}")
 
 nanobind_add_module(_core NB_STATIC
-  cpp/bindings.cc cpp/aero.cc cpp/episode.cc)
+  cpp/bindings.cc cpp/aero.cc cpp/episode.cc cpp/path.cc)
 target_include_directories(_core PRIVATE "${MUJOCO_DIR}/include" cpp)
 target_link_libraries(_core PRIVATE "${MUJOCO_LIB}")
 target_compile_options(_core PRIVATE -O3 -Wall -Wextra)

@@ -11,6 +11,7 @@
 #include "aero.h"
 #include "control.h"
 #include "episode.h"
+#include "path.h"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -96,6 +97,12 @@ nb::dict result_dict(const Result& r) {
                                          r.final_position[2]);
   out["steps"] = r.steps;
   out["error"] = r.error;
+  out["path_fitness"] = r.path_fitness;
+  out["group"] = static_cast<int>(r.group);
+  out["heading_failure"] = r.heading_failure;
+  out["mean_path_distance"] = r.mean_path_distance;
+  out["max_path_distance"] = r.max_path_distance;
+  out["completion"] = r.completion;
   const Recording& rec = r.recording;
   if (!rec.time.empty()) {
     const size_t rows = rec.time.size();
@@ -105,22 +112,35 @@ nb::dict result_dict(const Result& r) {
     recd["qvel"] = to_numpy(rec.qvel, {rows, static_cast<size_t>(rec.nv)});
     recd["target"] = to_numpy(rec.target, {rows, static_cast<size_t>(rec.nu)});
     recd["energy"] = to_numpy(rec.energy, {rows});
+    if (!rec.path_target.empty()) recd["path_target"] = to_numpy(rec.path_target, {rows, 3});
+    if (!rec.outputs.empty())
+      recd["outputs"] = to_numpy(rec.outputs, {rows, static_cast<size_t>(rec.n_out)});
     out["recording"] = recd;
   }
   return out;
 }
 
 std::vector<nb::dict> py_run_batch(const std::vector<PyCreature*>& creatures,
-                                   const EpisodeSettings& settings, int threads) {
-  std::vector<const Creature*> raw;
-  for (const PyCreature* c : creatures) {
-    if (!c) throw nb::value_error("creature is None");
-    raw.push_back(&c->creature);
+                                   const EpisodeSettings& settings, int threads,
+                                   const std::vector<const Brain*>& brains,
+                                   const std::vector<const Path*>& paths) {
+  if (!brains.empty() && brains.size() != creatures.size())
+    throw nb::value_error("brains must be empty or one per creature");
+  if (!paths.empty() && paths.size() != creatures.size())
+    throw nb::value_error("paths must be empty or one per creature");
+  std::vector<Job> jobs;
+  for (size_t i = 0; i < creatures.size(); ++i) {
+    if (!creatures[i]) throw nb::value_error("creature is None");
+    Job job;
+    job.creature = &creatures[i]->creature;
+    if (!brains.empty()) job.brain = brains[i];
+    if (!paths.empty()) job.path = paths[i];
+    jobs.push_back(job);
   }
   std::vector<Result> results;
   {
     nb::gil_scoped_release release;
-    results = run_batch(raw, settings, threads);
+    results = run_batch(jobs, settings, threads);
   }
   std::vector<nb::dict> out;
   out.reserve(results.size());
@@ -203,7 +223,23 @@ NB_MODULE(_core, m) {
       .def_rw("cull_step", &EpisodeSettings::cull_step)
       .def_rw("cull_threshold", &EpisodeSettings::cull_threshold)
       .def_rw("record", &EpisodeSettings::record)
-      .def_rw("aero", &EpisodeSettings::aero);
+      .def_rw("aero", &EpisodeSettings::aero)
+      .def_rw("k1", &EpisodeSettings::k1)
+      .def_rw("k2", &EpisodeSettings::k2)
+      .def_rw("k3", &EpisodeSettings::k3)
+      .def_rw("penalty_heading", &EpisodeSettings::penalty_heading)
+      .def_rw("penalty_blowup", &EpisodeSettings::penalty_blowup)
+      .def_rw("check_time", &EpisodeSettings::check_time)
+      .def_rw("cycle_min", &EpisodeSettings::cycle_min)
+      .def_rw("cycle_max", &EpisodeSettings::cycle_max)
+      .def_rw("tail_bend_min", &EpisodeSettings::tail_bend_min)
+      .def_rw("tail_bend_max", &EpisodeSettings::tail_bend_max)
+      .def_rw("tail_twist_max", &EpisodeSettings::tail_twist_max)
+      .def_rw("tail_spread_min", &EpisodeSettings::tail_spread_min)
+      .def_rw("tail_spread_max", &EpisodeSettings::tail_spread_max)
+      .def_rw("position_scale", &EpisodeSettings::position_scale)
+      .def_rw("velocity_scale", &EpisodeSettings::velocity_scale)
+      .def_rw("gyro_scale", &EpisodeSettings::gyro_scale);
 
   nb::class_<PyCreature>(m, "Creature")
       .def("__init__",
@@ -236,8 +272,77 @@ NB_MODULE(_core, m) {
            },
            "bend"_a, "twist"_a, "spread"_a);
 
+  nb::class_<Brain>(m, "Brain")
+      .def("__init__",
+           [](Brain* self, int n_in, int n_hidden, int n_out, CArray w1, CArray w2) {
+             if (n_in < 1 || n_hidden < 1 || n_out < 1)
+               throw nb::value_error("brain sizes must be positive");
+             if (w1.size() != static_cast<size_t>(n_in) * n_hidden ||
+                 w2.size() != static_cast<size_t>(n_out) * n_hidden)
+               throw nb::value_error("w1 must be (n_hidden, n_in) and w2 (n_out, n_hidden)");
+             new (self) Brain();
+             self->n_in = n_in, self->n_hidden = n_hidden, self->n_out = n_out;
+             self->w1.assign(w1.data(), w1.data() + w1.size());
+             self->w2.assign(w2.data(), w2.data() + w2.size());
+           },
+           "n_in"_a, "n_hidden"_a, "n_out"_a, "w1"_a, "w2"_a)
+      .def_ro("n_in", &Brain::n_in)
+      .def_ro("n_hidden", &Brain::n_hidden)
+      .def_ro("n_out", &Brain::n_out)
+      .def("forward",
+           [](const Brain& b, CArray in) {
+             if (in.size() != static_cast<size_t>(b.n_in)) throw nb::value_error("bad input size");
+             std::vector<double> hidden(b.n_hidden), out(b.n_out);
+             b.forward(in.data(), hidden.data(), out.data());
+             return to_numpy(out, {out.size()});
+           },
+           "inputs"_a);
+
+  nb::class_<Path>(m, "Path")
+      .def("__init__",
+           [](Path* self, CArray points, int lookahead, double target_time, double target_min) {
+             if (points.ndim() != 2 || points.shape(1) != 3 || points.shape(0) < 2)
+               throw nb::value_error("points must be (n >= 2, 3)");
+             new (self) Path();
+             for (size_t i = 0; i < points.shape(0); ++i)
+               self->points.push_back({points.data()[3 * i], points.data()[3 * i + 1],
+                                       points.data()[3 * i + 2]});
+             self->lookahead = lookahead;
+             self->target_time = target_time;
+             self->target_min = target_min;
+             self->finalize();
+           },
+           "points"_a, "lookahead"_a = 3, "target_time"_a = 1.0, "target_min"_a = 5.0)
+      .def_prop_ro("length", &Path::length)
+      .def("at", [](const Path& p, double s) { Vec3 v = p.at(s); return nb::make_tuple(v[0], v[1], v[2]); })
+      .def("closest_point",
+           [](const Path& p, CArray pos, int from) {
+             ClosestPoint c = closest_point(p, pos.data(), from);
+             return nb::make_tuple(c.segment, c.arc, c.distance,
+                                   nb::make_tuple(c.point[0], c.point[1], c.point[2]));
+           },
+           "position"_a, "segment"_a = 0,
+           "(segment, arc length s*, distance, point) of the closest point, searched from `segment`")
+      .def("target_point",
+           [](const Path& p, CArray pos, int from, double speed) {
+             ClosestPoint c = closest_point(p, pos.data(), from);
+             Vec3 t = target_point(p, c, speed);
+             return nb::make_tuple(t[0], t[1], t[2]);
+           },
+           "position"_a, "segment"_a, "speed"_a);
+
   m.def("run_batch", &py_run_batch, "creatures"_a, "settings"_a, "threads"_a = 1,
-        "Fly every creature; returns one result dict per creature, in order.");
+        "brains"_a = std::vector<const Brain*>(), "paths"_a = std::vector<const Path*>(),
+        "Fly every creature (with its brain and path, if given); one result dict each, in order.");
+  m.def("bare_steps",
+        [](const PyCreature& c, const EpisodeSettings& s, int n) {
+          nb::gil_scoped_release release;
+          return bare_steps(c.creature, s, n);
+        },
+        "creature"_a, "settings"_a, "n"_a,
+        "Seconds for n bare mj_step calls on the creature's model from the start state.");
+  m.def("time_warp", &time_warp, "tau"_a, "phase"_a, "cycle"_a,
+        "Phase transformation t' of one cycle (Fig. 14).");
   m.def("aero_wrench", &py_aero_wrench, "creature"_a, "qpos"_a, "qvel"_a, "aero"_a,
         "tail_bend"_a, "tail_twist"_a, "tail_spread"_a,
         "Aerodynamic force and torque on every body, (nbody, 6), about each body's COM.");

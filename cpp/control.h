@@ -20,3 +20,44 @@ inline double controller(const double* p, int n, double cycle, double t) {
 }
 
 }  // namespace patagia
+
+#include <vector>
+
+namespace patagia {
+
+// Bipolar sigmoid, range (-1, 1): the network's activation.
+inline double bipolar_sigmoid(double x) { return 2.0 / (1.0 + std::exp(-x)) - 1.0; }
+
+// Feed-forward network of stage 2 (DESIGN.md §2.6): one hidden layer, bias
+// as the last input, no output bias. Inputs: target (3) and velocity (3) in
+// body axes, gyro (3), previous outputs except D, bias. Outputs: per wing DOF
+// (scaling s, phase p), then tail bend, twist, spread, then cycle duration D.
+struct Brain {
+  int n_in = 0, n_hidden = 0, n_out = 0;
+  std::vector<double> w1;  // (n_hidden, n_in), row-major
+  std::vector<double> w2;  // (n_out, n_hidden), row-major
+
+  void forward(const double* in, double* hidden, double* out) const {
+    for (int h = 0; h < n_hidden; ++h) {
+      double a = 0.0;
+      const double* w = w1.data() + static_cast<size_t>(h) * n_in;
+      for (int i = 0; i < n_in; ++i) a += w[i] * in[i];
+      hidden[h] = bipolar_sigmoid(a);
+    }
+    for (int o = 0; o < n_out; ++o) {
+      double a = 0.0;
+      const double* w = w2.data() + static_cast<size_t>(o) * n_hidden;
+      for (int h = 0; h < n_hidden; ++h) a += w[h] * hidden[h];
+      out[o] = bipolar_sigmoid(a);
+    }
+  }
+};
+
+// Time warp of the phase transformation (Fig. 14): monotone for |p| < 1,
+// maps one cycle [0, D) onto itself.
+inline double time_warp(double tau, double p, double cycle) {
+  const double two_pi = 6.283185307179586;
+  return tau + (p * cycle / two_pi) * std::sin(two_pi * tau / cycle);
+}
+
+}  // namespace patagia

@@ -10,6 +10,8 @@
 #include <mujoco/mujoco.h>
 
 #include "aero.h"
+#include "control.h"
+#include "path.h"
 
 namespace patagia {
 
@@ -50,14 +52,37 @@ struct EpisodeSettings {
   double cull_threshold = -std::numeric_limits<double>::infinity();
   bool record = false;
   AeroParams aero;
+
+  // stage 2 (used when an episode has a brain and a path)
+  double k1 = 1.0, k2 = 3.0, k3 = 2.0;      // eq. 12 weights (Table 1)
+  double penalty_heading = 1e6;              // P (eq. 13)
+  double penalty_blowup = 2e6;               // Q (eq. 13)
+  double check_time = 0.0;                   // heading checked while t <= check_time
+  double cycle_min = 0.2, cycle_max = 0.6;   // D output: D0 + o * (max - min) / 2, clipped
+  double tail_bend_min = -0.5235987755982988, tail_bend_max = 0.5235987755982988;
+  double tail_twist_max = 0.5235987755982988;
+  double tail_spread_min = 0.5235987755982988, tail_spread_max = 2.0943951023931953;
+  double position_scale = 0.02;              // network input scale for the target, 1/m
+  double velocity_scale = 0.02;              // ... for the velocity, s/m
+  double gyro_scale = 1.0;                   // ... for the angular velocity, s
+};
+
+// One flight: a creature, and for stage 2 a brain and a path to follow.
+struct Job {
+  const Creature* creature = nullptr;
+  const Brain* brain = nullptr;
+  const Path* path = nullptr;
 };
 
 // Per control step (row 0 is the initial state): time, qpos, qvel, joint
 // targets, total mechanical energy (when the model enables it).
 struct Recording {
-  int nq = 0, nv = 0, nu = 0;
+  int nq = 0, nv = 0, nu = 0, n_out = 0;
   std::vector<double> time, qpos, qvel, target, energy;
+  std::vector<double> path_target, outputs;  // stage 2: target point (3), network outputs
 };
+
+enum class Group { kSurvivor = 0, kHeadingFailure = 1, kBlowup = 2 };
 
 struct Result {
   double fitness = 0.0;
@@ -71,13 +96,23 @@ struct Result {
   int steps = 0;
   std::string error;                 // non-empty: a MuJoCo error stopped the flight
   Recording recording;
+  // stage 2
+  double path_fitness = 0.0;         // eq. 12-13, lower is better
+  Group group = Group::kSurvivor;
+  bool heading_failure = false;
+  double mean_path_distance = 0.0, max_path_distance = 0.0;
+  double completion = 0.0;           // fraction of the path's arc length reached
 };
 
-Result run_episode(const Creature& creature, const EpisodeSettings& settings);
+Result run_episode(const Job& job, const EpisodeSettings& settings);
 
-// Flies every creature; results[i] belongs to creatures[i] whatever `threads`.
-std::vector<Result> run_batch(const std::vector<const Creature*>& creatures,
-                              const EpisodeSettings& settings, int threads);
+// Flies every job; results[i] belongs to jobs[i] whatever `threads`.
+std::vector<Result> run_batch(const std::vector<Job>& jobs, const EpisodeSettings& settings,
+                              int threads);
+
+// Seconds taken by n bare mj_step calls on the creature's model (servos
+// holding, no aerodynamics), from the episode's start state.
+double bare_steps(const Creature& creature, const EpisodeSettings& settings, int n);
 
 // Routes mju_user_error to a C++ exception while alive (restores on exit).
 class ErrorGuard {

@@ -136,6 +136,36 @@ class Stage1Config:
 
 
 @dataclass
+class Stage2Config:
+    """The path-following network and its GA (DESIGN.md §2.6)."""
+
+    population: int = field(default=200, metadata=_rng(2, 10**6))
+    generations: int = field(default=300, metadata=_rng(0, 10**6))
+    steps: int = field(default=1000, metadata=_rng(1, 10**7))
+    optimizer: str = "ga"  # ga or cmaes
+    hidden_ratio: float = field(default=1.0, metadata=_rng(0.01, 4.0))  # H / inputs (1-2)
+    init_scale: float = field(default=0.1, metadata=_rng(0.0, 100.0))  # initial weight std
+    cmaes_sigma: float = field(default=0.1, metadata=_rng(1e-6, 100.0))
+    k1: float = 1.0
+    k2: float = 3.0
+    k3: float = 2.0
+    penalty_heading: float = 1e6  # P (eq. 13)
+    penalty_blowup: float = 2e6   # Q
+    check_alpha: float = field(default=0.25, metadata=_rng(0.0, 1.0))  # eq. 14 α
+    crossover_points: tuple[int, int] = (1, 4)
+    mutation_rate: float = field(default=0.05, metadata=_rng(0.0, 1.0))
+    mutation_scale: float = field(default=0.1, metadata=_rng(0.0, 100.0))
+    target_time: float = field(default=1.0, metadata=_rng(0.0, 100.0))  # τ, s
+    target_min: float = field(default=5.0, metadata=_rng(0.0, 1e4))     # L_min, m
+    lookahead: int = field(default=3, metadata=_rng(0, 1000))
+    position_scale: float = 0.02  # network input scales
+    velocity_scale: float = 0.02
+    gyro_scale: float = 1.0
+    path_glide_ratio: float = field(default=6.0, metadata=_rng(0.0, 1e3))
+    random_difficulty: float = field(default=0.5, metadata=_rng(0.0, 1.0))
+
+
+@dataclass
 class Config:
     genome: GenomeRanges = field(default_factory=GenomeRanges)
     servo: ServoConfig = field(default_factory=ServoConfig)
@@ -143,6 +173,7 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     fitness: FitnessConfig = field(default_factory=FitnessConfig)
     ga: GAConfig = field(default_factory=GAConfig)
+    stage2: Stage2Config = field(default_factory=Stage2Config)
     stage1: Stage1Config = field(default_factory=Stage1Config)
 
     # ------------------------------------------------------------------ I/O
@@ -223,10 +254,14 @@ class Config:
         if abs(total - 1.0) > 1e-6:
             raise ConfigError(f"ga.copy + ga.crossover + ga.graft + ga.random = {total:g}, "
                               "expected 1")
-        lo, hi = g.crossover_points
-        if not 1 <= lo <= hi:
-            raise ConfigError(f"ga.crossover_points = {list(g.crossover_points)}: expected "
-                              "[lo, hi] with 1 <= lo <= hi")
+        for name, pts in (("ga", g.crossover_points), ("stage2", self.stage2.crossover_points)):
+            lo, hi = pts
+            if not 1 <= lo <= hi:
+                raise ConfigError(f"{name}.crossover_points = {list(pts)}: expected "
+                                  "[lo, hi] with 1 <= lo <= hi")
+        if self.stage2.optimizer not in ("ga", "cmaes"):
+            raise ConfigError(f"stage2.optimizer = {self.stage2.optimizer!r}: expected "
+                              "'ga' or 'cmaes'")
         for name in ("body_radius", "body_length", "segments", "segment_length", "psi", "theta",
                      "cycle", "control_points", "tail_radius", "tail_bend", "tail_twist",
                      "tail_spread"):
@@ -262,6 +297,10 @@ def _coerce(key: str, current: Any, value: Any, f: dataclasses.Field) -> Any:
     def bad(expected: str) -> ConfigError:
         return ConfigError(f"{key} = {value!r}: expected {expected}")
 
+    if isinstance(current, str):
+        if not isinstance(value, str):
+            raise bad("a string")
+        return value
     if isinstance(current, bool):
         if not isinstance(value, bool):
             raise bad("true or false")

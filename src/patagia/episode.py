@@ -13,6 +13,7 @@ from .config import Config
 from .develop import Creature
 
 END_REASONS = ("timeout", "ground", "blowup", "culled")
+GROUPS = ("survivor", "heading_failure", "blowup")
 
 
 @dataclass
@@ -30,6 +31,13 @@ class Result:
     steps: int
     error: str = ""
     recording: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    # stage 2 (a brain following a path)
+    path_fitness: float = 0.0      # eq. 12-13, lower is better
+    group: str = "survivor"        # survivor, heading_failure or blowup
+    heading_failure: bool = False
+    mean_path_distance: float = 0.0
+    max_path_distance: float = 0.0
+    completion: float = 0.0        # fraction of the path's arc length reached
 
     def metrics(self) -> dict[str, Any]:
         return {
@@ -39,6 +47,12 @@ class Result:
             "mean_power_per_kg": self.mean_power_per_kg,
             "final_position": list(self.final_position), "steps": self.steps,
         }
+
+    def path_metrics(self) -> dict[str, Any]:
+        return {"path_fitness": self.path_fitness, "group": self.group,
+                "mean_path_distance": self.mean_path_distance,
+                "max_path_distance": self.max_path_distance, "completion": self.completion,
+                "heading_failure": self.heading_failure}
 
 
 def aero_params(cfg: Config, enabled: bool | None = None) -> _core.AeroParams:
@@ -66,13 +80,25 @@ def episode_settings(cfg: Config, steps: int | None = None, record: bool = False
         s.cull_threshold = cull_threshold
     s.record = record
     s.aero = aero_params(cfg, aero)
+    st, g = cfg.stage2, cfg.genome
+    s.k1, s.k2, s.k3 = st.k1, st.k2, st.k3
+    s.penalty_heading, s.penalty_blowup = st.penalty_heading, st.penalty_blowup
+    s.cycle_min, s.cycle_max = g.cycle
+    s.tail_bend_min, s.tail_bend_max = g.tail_bend
+    s.tail_twist_max = max(abs(g.tail_twist[0]), abs(g.tail_twist[1]))
+    s.tail_spread_min, s.tail_spread_max = g.tail_spread
+    s.position_scale, s.velocity_scale = st.position_scale, st.velocity_scale
+    s.gyro_scale = st.gyro_scale
     return s
 
 
-def fly(creatures: list[Creature], settings: _core.EpisodeSettings,
-        threads: int = 1) -> list[Result]:
-    """Fly every creature; results are in order and independent of `threads`."""
-    raw = _core.run_batch([c.core for c in creatures], settings, threads)
+def fly(creatures: list[Creature], settings: _core.EpisodeSettings, threads: int = 1,
+        brains: list[_core.Brain] | None = None,
+        paths: list[_core.Path] | None = None) -> list[Result]:
+    """Fly every creature (with brains[i] on paths[i] when given); results are in
+    order and independent of `threads`."""
+    raw = _core.run_batch([c.core for c in creatures], settings, threads, brains or [],
+                          paths or [])
     return [_result(r) for r in raw]
 
 
@@ -85,4 +111,8 @@ def _result(r: dict) -> Result:
         mean_power_per_kg=float(r["mean_power_per_kg"]),
         final_position=[float(x) for x in r["final_position"]], steps=int(r["steps"]),
         error=str(r["error"]), recording=r.get("recording"),
+        path_fitness=float(r["path_fitness"]), group=GROUPS[r["group"]],
+        heading_failure=bool(r["heading_failure"]),
+        mean_path_distance=float(r["mean_path_distance"]),
+        max_path_distance=float(r["max_path_distance"]), completion=float(r["completion"]),
     )
