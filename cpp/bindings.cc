@@ -230,6 +230,7 @@ NB_MODULE(_core, m) {
       .def_rw("penalty_heading", &EpisodeSettings::penalty_heading)
       .def_rw("penalty_blowup", &EpisodeSettings::penalty_blowup)
       .def_rw("check_time", &EpisodeSettings::check_time)
+      .def_rw("abort_on_heading_failure", &EpisodeSettings::abort_on_heading_failure)
       .def_rw("cycle_min", &EpisodeSettings::cycle_min)
       .def_rw("cycle_max", &EpisodeSettings::cycle_max)
       .def_rw("tail_bend_min", &EpisodeSettings::tail_bend_min)

@@ -269,7 +269,7 @@ Result run_episode(const Job& job, const EpisodeSettings& s) {
     if (s.record) record();
     if (x[2] <= 0.0) {
       end = EndReason::kGround;
-    } else if (heading_failure) {
+    } else if (heading_failure && s.abort_on_heading_failure) {
       end = EndReason::kCulled;
     } else if (!path && step == s.cull_step && s.ka * time + integral < s.cull_threshold) {
       end = EndReason::kCulled;

@@ -58,6 +58,7 @@ struct EpisodeSettings {
   double penalty_heading = 1e6;              // P (eq. 13)
   double penalty_blowup = 2e6;               // Q (eq. 13)
   double check_time = 0.0;                   // heading checked while t <= check_time
+  bool abort_on_heading_failure = true;      // false: fly on and only report it
   double cycle_min = 0.2, cycle_max = 0.6;   // D output: D0 + o * (max - min) / 2, clipped
   double tail_bend_min = -0.5235987755982988, tail_bend_max = 0.5235987755982988;
   double tail_twist_max = 0.5235987755982988;

@@ -32,8 +32,12 @@ def load_creature_genome(source: str, cfg: Config) -> Genome:
     p = Path(source)
     if p.is_dir():
         best = p / "best.json"
-        if not best.exists():
-            raise UsageError(f"run folder {source} has no best.json")
+        if not best.exists():  # a run still in progress: its last finished generation's best
+            finished = sorted((p / "generations").glob("gen_[0-9][0-9][0-9][0-9]*.json"))
+            if not finished:
+                raise UsageError(f"run folder {source} has no best.json and no finished "
+                                 "generation")
+            best = finished[-1]
         return Genome.load(best, cfg.genome)
     if not p.exists():
         raise UsageError(f"no such genome file or run folder: {source}")
@@ -71,14 +75,36 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.seconds is not None and not args.seconds > 0:
         raise UsageError(f"--seconds {args.seconds}: expected a positive number")
     genome = load_creature_genome(args.genome, cfg)
-    steps = cfg.fitness.steps if args.seconds is None else \
+    brain = path = None
+    if args.brain or args.path:
+        from .paths import resolve
+        from .stage2 import load_brain
+
+        if not (args.brain and args.path):
+            raise UsageError("--brain and --path go together")
+        brain = load_brain(args.brain, cfg)
+        if brain.genome.to_dict() != genome.to_dict():
+            raise UsageError(f"brain {args.brain} was trained for another creature than "
+                             f"{args.genome}")
+        path = resolve(args.path, cfg.stage2.path_glide_ratio)
+    default_steps = cfg.stage2.steps if brain else cfg.fitness.steps
+    steps = default_steps if args.seconds is None else \
         max(1, round(args.seconds / cfg.sim.control_dt))
     record = args.record is not None
     if record and Path(args.record).suffix.lower() not in (".csv", ".npz"):
         raise UsageError(f"--record {args.record}: expected a .csv or .npz file name")
     creature = develop(genome, cfg)
-    result = fly([creature], episode_settings(cfg, steps=steps, record=record,
-                                              aero=False if args.no_aero else None))[0]
+    settings = episode_settings(cfg, steps=steps, record=record,
+                                aero=False if args.no_aero else None)
+    if brain is not None:
+        st = cfg.stage2
+        settings.check_time = steps * cfg.sim.control_dt  # report heading failures all along
+        settings.abort_on_heading_failure = False
+        result = fly([creature], settings, 1, [brain.layout.core(brain.weights)],
+                     [path.core(cfg.sim.altitude, st.lookahead, st.target_time,
+                                st.target_min)])[0]
+    else:
+        result = fly([creature], settings)[0]
     if result.error:
         print(f"patagia: simulation failed: {result.error}", file=sys.stderr)
         return 1
@@ -87,6 +113,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
         save_recording(args.record, creature, result.recording)
     metrics = result.metrics()
+    if brain is not None:
+        metrics.update(result.path_metrics())
     if args.json:
         print(json.dumps(metrics))
     else:
@@ -143,6 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--no-aero", action="store_true", help="switch aerodynamics off")
     si.add_argument("--record", metavar="FILE", help="write the per-step trajectory (.csv/.npz)")
     si.add_argument("--json", action="store_true", help="print one JSON object")
+    si.add_argument("--brain", help="stage-2 brain file or run folder")
+    si.add_argument("--path", help="path to follow with --brain: built-in name or file")
     _common(si)
     si.set_defaults(func=cmd_simulate)
 

@@ -1,0 +1,371 @@
+"""Stage 2: evolve the weights of a feed-forward network on top of a frozen
+stage-1 creature so that it follows a path (paper: Combining Controllers with
+Neural Network, Learning for Given Trajectory; DESIGN.md §2.6).
+
+Fitness is eq. 12 (lower is better) with the groups of eq. 13 and the check
+time of eq. 14; the optimizer is the paper's GA (ga.py, on weight vectors
+with 1-4 point crossover) or CMA-ES (`cma`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+
+from . import ga
+from .brain import Brain, BrainError, Layout
+from .config import Config
+from .genome import Genome
+from .paths import Path, PathError, random_path, resolve
+from .rundir import RunDir, RunDirError, write_atomic
+
+STAGE = "stage2"
+HISTORY_COLUMNS = ["generation", "best", "mean", "median", "survivors", "heading_failures",
+                   "blowups", "check_time", "best_completion", "best_mean_distance", "seconds"]
+
+
+# ------------------------------------------------------- vector operators
+def vector_variation(n: int, init_scale: float, rate: float, scale: float,
+                     points: tuple[int, int]) -> ga.Variation[np.ndarray]:
+    """GA operators on flat weight vectors (pure; every draw from the rng passed in)."""
+
+    def random(rng: np.random.Generator) -> np.ndarray:
+        return rng.normal(0.0, init_scale, n)
+
+    def mutate(w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        mask = rng.random(n) < rate
+        return w + mask * rng.normal(0.0, scale, n)
+
+    def crossover(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return n_point_crossover(a, b, rng, int(rng.integers(points[0], points[1] + 1)))
+
+    def graft(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        # splice one contiguous block of b into a at the same place
+        i, j = sorted(int(x) for x in rng.integers(0, n + 1, 2))
+        out = a.copy()
+        out[i:j] = b[i:j]
+        return out
+
+    return ga.Variation(random=random, mutate=mutate, crossover=crossover, graft=graft,
+                        copy=np.copy)
+
+
+def n_point_crossover(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
+                      k: int) -> np.ndarray:
+    """Child alternating between a and b at k distinct cut points."""
+    n = len(a)
+    k = max(1, min(k, n - 1)) if n > 1 else 0
+    cuts = np.sort(rng.choice(np.arange(1, n), size=k, replace=False)) if k else np.array([])
+    take_b = np.zeros(n, dtype=bool)
+    for c in cuts:
+        take_b[int(c):] = ~take_b[int(c):]
+    return np.where(take_b, b, a)
+
+
+# ----------------------------------------------------------- check time
+def next_check_time(current: float, survivors: int, population: int, period: float,
+                    alpha: float) -> float:
+    """eq. 14, never decreasing: t_c = ζ·[(1 − α)·S/M + α]."""
+    return max(current, period * ((1.0 - alpha) * survivors / population + alpha))
+
+
+# --------------------------------------------------------------- evaluation
+@dataclass
+class Evaluation:
+    fitness: np.ndarray      # (P,) mean path fitness over the paths, lower is better
+    groups: list[str]        # worst group over the paths
+    completion: np.ndarray
+    mean_distance: np.ndarray
+
+
+_GROUP_RANK = {"survivor": 0, "heading_failure": 1, "blowup": 2}
+
+
+class Trainer:
+    """Flies weight vectors on paths with one developed creature."""
+
+    def __init__(self, cfg: Config, genome: Genome, workers: int) -> None:
+        from .develop import develop
+
+        self.cfg, self.genome, self.workers = cfg, genome, workers
+        self.layout = Layout.for_genome(genome, cfg.stage2.hidden_ratio)
+        self.creature = develop(genome, cfg)
+
+    def core_path(self, path: Path):
+        s = self.cfg.stage2
+        return path.core(self.cfg.sim.altitude, s.lookahead, s.target_time, s.target_min)
+
+    def evaluate(self, weights: list[np.ndarray], paths: list[Path], check_time: float,
+                 steps: int | None = None, record: bool = False) -> tuple[Evaluation, list]:
+        from .episode import episode_settings, fly
+
+        settings = episode_settings(self.cfg, steps=steps or self.cfg.stage2.steps,
+                                    record=record)
+        settings.check_time = check_time
+        core_paths = [self.core_path(p) for p in paths]
+        brains = [self.layout.core(w) for w in weights]
+        jobs_b, jobs_p = [], []
+        for b in brains:
+            for p in core_paths:
+                jobs_b.append(b)
+                jobs_p.append(p)
+        results = fly([self.creature] * len(jobs_b), settings, self.workers, jobs_b, jobs_p)
+        k = len(paths)
+        fit, groups, comp, dist = [], [], [], []
+        for i in range(len(weights)):
+            rs = results[i * k:(i + 1) * k]
+            fit.append(float(np.mean([r.path_fitness for r in rs])))
+            groups.append(max((r.group for r in rs), key=_GROUP_RANK.__getitem__))
+            comp.append(float(np.mean([r.completion for r in rs])))
+            dist.append(float(np.mean([r.mean_path_distance for r in rs])))
+        return Evaluation(np.array(fit), groups, np.array(comp), np.array(dist)), results
+
+
+def generation_paths(spec: str, cfg: Config, seed: int, generation: int) -> list[Path]:
+    """The training paths of one generation: a fixed path, or K fresh random ones."""
+    st = cfg.stage2
+    if spec.startswith("random:"):
+        k = int(spec.split(":", 1)[1])
+        rng = np.random.default_rng([seed, generation, 2])
+        return [random_path(rng, st.random_difficulty, glide_ratio=st.path_glide_ratio)
+                for _ in range(k)]
+    return [resolve(spec, st.path_glide_ratio)]
+
+
+def parse_paths_spec(spec: str) -> str:
+    if spec.startswith("random:"):
+        tail = spec.split(":", 1)[1]
+        if not tail.isdigit() or int(tail) < 1:
+            raise PathError(f"--paths {spec}: expected random:K with K a positive integer")
+    return spec
+
+
+# ------------------------------------------------------------------ driver
+def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
+          workers: int = 1, resume: bool = False, overwrite: bool = False,
+          progress: bool = True, path_file: Path | None = None) -> dict[str, Any]:
+    """Run (or resume) stage 2 into run folder `out`; returns a summary."""
+    st = cfg.stage2
+    if not paths_spec.startswith("random:"):
+        generation_paths(paths_spec, cfg, seed, 0)  # refuse a bad path before touching `out`
+    if resume:
+        run = RunDir.open(out, STAGE)
+        state, warnings = run.read_checkpoint(STAGE)
+        for w in warnings:
+            print(f"patagia: warning: {w}; using the previous checkpoint")
+        cfg = Config.from_dict(_read_toml(run.path / "config.toml"))
+        st = cfg.stage2
+        meta = json.loads((run.path / "train.json").read_text())
+        genome = Genome.from_dict(meta["genome"], cfg.genome)
+        paths_spec, seed = meta["paths"], meta["seed"]
+    else:
+        run = RunDir.create(out, STAGE, seed, overwrite=overwrite)
+        cfg.save(run.path / "config.toml")
+        write_atomic(run.path / "train.json", json.dumps(
+            {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
+             "optimizer": st.optimizer}, indent=1) + "\n")
+        state = None
+
+    trainer = Trainer(cfg, genome, workers)
+    layout = trainer.layout
+    n = layout.n_weights
+    period = st.steps * cfg.sim.control_dt
+    variation = vector_variation(n, st.init_scale, st.mutation_rate, st.mutation_scale,
+                                 st.crossover_points)
+    breeding = ga.Breeding.from_config(cfg.ga)
+    rng = np.random.default_rng(seed)
+    es = None
+    if state is None:
+        generation = 0
+        check_time = st.check_alpha * period
+        history: list[dict[str, Any]] = []
+        fitness_log: list[list[float]] = []
+        if st.optimizer == "ga":
+            # the zero vector reproduces the stage-1 gait exactly: a sound start
+            population = [np.zeros(n)] + [variation.random(rng) for _ in range(st.population - 1)]
+        else:
+            population = []
+        best_w, best_f = np.zeros(n), math.inf
+    else:
+        generation = int(state["generation"])
+        check_time = float(state["check_time"])
+        history = list(state["history"])
+        fitness_log = [list(f) for f in state.get("fitness_log", [])]
+        rng.bit_generator.state = state["rng"]
+        population = [np.array(w, dtype=np.float64) for w in state["population"]]
+        best_w, best_f = np.array(state["best_weights"]), float(state["best_fitness"])
+    if st.optimizer == "cmaes":
+        es = _cmaes(n, st, seed)
+        for f in fitness_log:  # replay: cma's sampling is seeded, so ask() repeats
+            es.tell(es.ask(), f)
+
+    bar = _Progress(st.generations, generation, enabled=progress)
+    try:
+        while generation < st.generations:
+            t0 = time.time()
+            if es is not None:
+                population = [np.asarray(x, dtype=np.float64) for x in es.ask()]
+            paths = generation_paths(paths_spec, cfg, seed, generation)
+            ev, _ = trainer.evaluate(population, paths, check_time)
+            survivors = ev.groups.count("survivor")
+            i_best = int(np.argmin(ev.fitness))
+            gen_best_w = population[i_best].copy()
+            if ev.fitness[i_best] <= best_f:
+                best_w, best_f = gen_best_w, float(ev.fitness[i_best])
+            row = {"generation": generation, "best": float(ev.fitness[i_best]),
+                   "mean": float(np.mean(ev.fitness)), "median": float(np.median(ev.fitness)),
+                   "survivors": survivors,
+                   "heading_failures": ev.groups.count("heading_failure"),
+                   "blowups": ev.groups.count("blowup"), "check_time": check_time,
+                   "best_completion": float(ev.completion[i_best]),
+                   "best_mean_distance": float(ev.mean_distance[i_best]),
+                   "seconds": round(time.time() - t0, 3)}
+            history.append(row)
+            Brain(genome, layout, gen_best_w).save(run.generation_path(generation))
+            if es is not None:
+                es.tell([np.asarray(w) for w in population], list(ev.fitness))
+                fitness_log.append([float(f) for f in ev.fitness])
+                population = []
+            else:
+                off = ga.next_generation(population, list(-ev.fitness), rng, variation,
+                                         breeding)
+                population = off.population
+            check_time = next_check_time(check_time, survivors, len(ev.fitness), period,
+                                         st.check_alpha)
+            generation += 1
+            run.write_history(HISTORY_COLUMNS, history)
+            run.write_checkpoint(STAGE, {
+                "generation": generation, "check_time": check_time, "history": history,
+                "rng": rng.bit_generator.state,
+                "population": [w.tolist() for w in population],
+                "fitness_log": fitness_log, "best_weights": best_w.tolist(),
+                "best_fitness": best_f,
+            })
+            bar.update(generation, row, len(ev.fitness) * len(paths) / max(1e-9, time.time() - t0))
+    finally:
+        bar.close()
+    Brain(genome, layout, best_w).save(run.path / "best.json")
+    from .develop import export_mjcf
+
+    write_atomic(run.path / "best.xml", export_mjcf(genome, cfg))
+    return {"best_fitness": best_f, "generations": generation, "history": history}
+
+
+def _cmaes(n: int, st, seed: int):
+    try:
+        import cma
+    except ImportError:
+        raise RunDirError("CMA-ES needs the cma package: pip install 'patagia[cmaes]'") from None
+    opts = {"popsize": st.population, "seed": seed + 1, "verbose": -9, "verb_log": 0,
+            "verb_disp": 0}
+    return cma.CMAEvolutionStrategy(np.zeros(n), st.cmaes_sigma, opts)
+
+
+def _read_toml(path: FilePath) -> dict:
+    import tomllib
+
+    try:
+        return tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        raise RunDirError(f"{path} is unreadable: {e}") from None
+
+
+class _Progress:
+    def __init__(self, total: int, done: int, enabled: bool) -> None:
+        self.enabled = enabled
+        if not enabled:
+            return
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeRemainingColumn,
+        )
+
+        self.p = Progress(TextColumn("stage 2"), BarColumn(), MofNCompleteColumn(),
+                          TextColumn("{task.fields[info]}"), TimeRemainingColumn())
+        self.p.start()
+        self.task = self.p.add_task("train", total=total, completed=done, info="")
+
+    def update(self, done: int, row: dict, evals_per_s: float) -> None:
+        if self.enabled:
+            self.p.update(self.task, completed=done, info=(
+                f"best {row['best']:.4g} mean {row['mean']:.4g} survivors {row['survivors']} "
+                f"completion {row['best_completion']:.0%} t_c {row['check_time']:.1f}s "
+                f"{evals_per_s:.1f} ep/s"))
+
+    def close(self) -> None:
+        if self.enabled:
+            self.p.stop()
+
+
+# --------------------------------------------------------------------- CLI
+def load_brain(source: str, cfg: Config) -> Brain:
+    """A brain file, or a stage-2 run folder (its best, or its newest generation's)."""
+    p = FilePath(source)
+    if p.is_dir():
+        f = p / "best.json"
+        if not f.exists():
+            gens = sorted((p / "generations").glob("gen_*.json"))
+            if not gens:
+                raise BrainError(f"run folder {source} has no trained brain yet")
+            f = gens[-1]
+        return Brain.load(f, cfg.genome)
+    if not p.exists():
+        raise BrainError(f"no such brain file or run folder: {source}")
+    return Brain.load(p, cfg.genome)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .cli import _config, load_creature_genome
+
+    cfg = _config(args)
+    if args.optimizer:
+        cfg.set("stage2.optimizer", args.optimizer)
+    if args.workers < 1:
+        raise RunDirError(f"--workers {args.workers}: expected at least 1")
+    if args.resume and (args.config or args.set or args.optimizer):
+        raise RunDirError("--resume continues with the run's saved config.toml: drop "
+                          "--config/--set/--optimizer")
+    if args.resume:
+        genome, spec = None, ""
+    else:
+        if not args.creature:
+            raise RunDirError("--creature is required (a genome file or a stage-1 run folder)")
+        if bool(args.path) == bool(args.paths):
+            raise PathError("give exactly one of --path NAME_OR_FILE or --paths random:K")
+        genome = load_creature_genome(args.creature, cfg)
+        spec = parse_paths_spec(args.paths) if args.paths else args.path
+    summary = train(cfg, genome, spec, args.out, seed=args.seed, workers=args.workers,
+                    resume=args.resume, overwrite=args.overwrite, progress=not args.quiet)
+    print(f"best path fitness {summary['best_fitness']:.6g} after {summary['generations']} "
+          f"generations -> {args.out}/best.json")
+    return 0
+
+
+def register_cli(sub, common) -> None:
+    from . import cli
+
+    cli.BAD_INPUT = (*cli.BAD_INPUT, BrainError, PathError, RunDirError)
+    tr = sub.add_parser("train", help="stage 2: evolve a network that makes a creature "
+                                      "follow a path")
+    tr.add_argument("--creature", help="genome JSON file or stage-1 run folder")
+    tr.add_argument("--path", help="built-in path name or a path file (JSON/CSV)")
+    tr.add_argument("--paths", help="random:K — K fresh random paths per generation")
+    tr.add_argument("--optimizer", choices=["ga", "cmaes"])
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--workers", type=int, default=2)
+    tr.add_argument("--out", required=True, help="run folder")
+    g = tr.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true")
+    g.add_argument("--overwrite", action="store_true")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    common(tr)
+    tr.set_defaults(func=cmd_train)
