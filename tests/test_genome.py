@@ -1,0 +1,122 @@
+"""Genome: random genomes within Table 1, exact JSON round trip, validation
+naming the offending field; development into MuJoCo and MJCF export."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from patagia.config import Config, GenomeRanges
+from patagia.develop import develop, export_mjcf
+from patagia.genome import Genome, GenomeError, random_genome, validate
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_random_genome_is_within_table1_ranges_and_round_trips_exactly(seed):
+    r = GenomeRanges()
+    g = random_genome(np.random.default_rng(seed), r)
+    validate(g, r)
+    assert r.segments[0] <= len(g.segments) <= r.segments[1]
+    assert 0.1 <= g.body_radius <= 0.4 and 0.2 <= g.cycle <= 0.6
+    back = Genome.from_json(g.to_json())
+    assert back == g  # dataclass equality: every float bit for bit
+    assert back.to_json() == g.to_json()
+
+
+def _valid() -> dict:
+    return random_genome(np.random.default_rng(1), segments=5).to_dict()
+
+
+@pytest.mark.parametrize("mutate, field", [
+    (lambda d: d["body"].__setitem__("radius", 0.9), "body.radius"),
+    (lambda d: d["body"].__setitem__("length", "long"), "body.length"),
+    (lambda d: d.__setitem__("cycle", 0.1), "cycle"),
+    (lambda d: d["tail"].__setitem__("spread", 3.0), "tail.spread"),
+    (lambda d: d["tail"].pop("bend"), "'bend'"),
+    (lambda d: d["segments"][2].__setitem__("length", 0.1), "segments[2].length"),
+    (lambda d: d["segments"][3].__setitem__("lpercent", 2), "segments[3].lpercent"),
+    (lambda d: d["segments"][1].__setitem__("psi", math.radians(80)), "segments[1].psi"),
+    (lambda d: d["segments"][0]["theta_controller"].__setitem__(0, 1.5),
+     "segments[0].theta_controller[0]"),
+    (lambda d: d["segments"][0]["psi_controller"].pop(), "segments[0].psi_controller"),
+    (lambda d: d.__setitem__("segments", d["segments"][:3]), "segments"),
+    (lambda d: d.__setitem__("version", 99), "version"),
+    (lambda d: d.__setitem__("extra", 1), "'extra'"),
+    (lambda d: d["segments"][0].__setitem__("length", float("nan")), "segments[0].length"),
+])
+def test_validation_names_the_offending_field(mutate, field):
+    d = _valid()
+    mutate(d)
+    with pytest.raises(GenomeError) as e:
+        Genome.from_dict(d)
+    msg = str(e.value)
+    assert field in msg and "\n" not in msg
+
+
+def test_broken_json_is_refused_with_one_line():
+    with pytest.raises(GenomeError, match="not valid JSON"):
+        Genome.from_json('{"format": ')
+
+
+def test_develop_builds_mirror_wings_with_two_dof_joints_and_servos():
+    cfg = Config()
+    g = random_genome(np.random.default_rng(3), segments=6)
+    c = develop(g, cfg)
+    m = c.model
+    assert m.nbody == 1 + 1 + 2 * 6  # world, fuselage, two wings
+    assert m.nu == 4 * 6 == g.n_dofs
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # no collisions anywhere (flight only)
+    assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)
+    # density 1000: fuselage mass of its capsule
+    r, L = g.body_radius, g.body_length
+    assert m.body_mass[1] == pytest.approx(1000 * (math.pi * r * r * L + 4 / 3 * math.pi * r**3),
+                                           rel=1e-6)
+    # joint ranges: θ ±45°, ψ ±ψ0
+    for k, s in enumerate(g.segments):
+        for side in "LR":
+            jt = m.joint(f"{side}{k}_theta")
+            jp = m.joint(f"{side}{k}_psi")
+            np.testing.assert_allclose(jt.range, [-math.radians(45), math.radians(45)])
+            np.testing.assert_allclose(jp.range, [-s.psi, s.psi])
+    # mirror image at rest: left body positions are right ones with y negated
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    for k in range(6):
+        left, right = d.body(f"L{k}").xpos, d.body(f"R{k}").xpos
+        np.testing.assert_allclose(left * [1, -1, 1], right, atol=1e-12)
+        assert left[1] > 0  # the left wing is on +y
+    # films point up at rest, both wings
+    for f in c.films:
+        v = f.vertices
+        n = d.xmat[f.body].reshape(3, 3) @ np.cross(v[1] - v[0], v[2] - v[0])
+        assert n[2] > 0
+    # gains sized from inertia: kp / (armature + composite inertia) = ω²
+    assert np.all(c.kp > 0) and np.all(c.kv > 0) and np.all(c.tau_max > 0)
+
+
+def test_exported_mjcf_loads_in_plain_mujoco_with_the_same_gains(tmp_path):
+    cfg = Config()
+    g = random_genome(np.random.default_rng(4))
+    xml = export_mjcf(g, cfg)
+    f = tmp_path / "c.xml"
+    f.write_text(xml)
+    m = mujoco.MjModel.from_xml_path(str(f))
+    c = develop(g, cfg)
+    assert m.nbody == c.model.nbody and m.nu == c.model.nu
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], c.model.actuator_gainprm[:, 0], rtol=1e-12)
+    np.testing.assert_allclose(m.dof_armature, c.model.dof_armature, rtol=1e-12)
+    np.testing.assert_allclose(m.body_mass, c.model.body_mass, rtol=1e-12)
+
+
+def test_genome_json_file_is_plain_json(tmp_path):
+    g = random_genome(np.random.default_rng(5))
+    p = tmp_path / "g.json"
+    g.save(p)
+    data = json.loads(p.read_text())
+    assert data["format"] == "patagia.genome" and data["version"] == 1
+    assert Genome.load(p) == g
