@@ -17,13 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from . import _core
+from .errors import InputError
 from .genome import Genome, GenomeError
 
 FORMAT = "patagia.brain"
 VERSION = 1
 
 
-class BrainError(ValueError):
+class BrainError(InputError):
     """A brain file or weight vector that does not fit (one clear line)."""
 
 

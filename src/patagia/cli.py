@@ -10,15 +10,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Config, ConfigError
-from .genome import Genome, GenomeError, random_genome
+from .config import Config
+from .errors import InputError
+from .genome import Genome, random_genome
 
 
-class UsageError(ValueError):
+class UsageError(InputError):
     """Bad input from the user (exit code 2)."""
 
 
-BAD_INPUT = (UsageError, ConfigError, GenomeError)
+BAD_INPUT = (InputError,)
 
 
 def _config(args: argparse.Namespace) -> Config:

@@ -10,10 +10,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .errors import InputError
+
 DEG = math.pi / 180.0
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A configuration key or value that is not acceptable (one clear line)."""
 
 

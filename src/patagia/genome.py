@@ -13,12 +13,13 @@ from typing import Any
 import numpy as np
 
 from .config import GenomeRanges
+from .errors import InputError
 
 FORMAT = "patagia.genome"
 VERSION = 1
 
 
-class GenomeError(ValueError):
+class GenomeError(InputError):
     """A genome that breaks the schema or a range (one clear line)."""
 
 

@@ -22,12 +22,13 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from . import _core
+from .errors import InputError
 
 FORMAT = "patagia.path"
 VERSION = 1
 
 
-class PathError(ValueError):
+class PathError(InputError):
     """A path file or name that is not acceptable (one clear line)."""
 
 

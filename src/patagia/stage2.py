@@ -152,7 +152,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
           progress: bool = True, path_file: Path | None = None) -> dict[str, Any]:
     """Run (or resume) stage 2 into run folder `out`; returns a summary."""
     st = cfg.stage2
-    if not paths_spec.startswith("random:"):
+    if not resume and not paths_spec.startswith("random:"):
         generation_paths(paths_spec, cfg, seed, 0)  # refuse a bad path before touching `out`
     if resume:
         run = RunDir.open(out, STAGE)
@@ -351,9 +351,6 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def register_cli(sub, common) -> None:
-    from . import cli
-
-    cli.BAD_INPUT = (*cli.BAD_INPUT, BrainError, PathError, RunDirError)
     tr = sub.add_parser("train", help="stage 2: evolve a network that makes a creature "
                                       "follow a path")
     tr.add_argument("--creature", help="genome JSON file or stage-1 run folder")
