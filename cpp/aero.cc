@@ -46,55 +46,90 @@ void add_wrench(mjData* d, int body, const double force[3], const double point[3
 
 }  // namespace
 
-void coefficients(const AeroParams& p, double alpha, double* cl, double* cd) {
-  // wrap to (-pi, pi]
-  alpha = std::remainder(alpha, 2.0 * kPi);
-  if (alpha <= -kPi) alpha += 2.0 * kPi;
+namespace {
+
+// Coefficients at alpha already in (-pi, pi], with its sine and cosine.
+void coefficients_at(const AeroParams& p, double alpha, double s, double c, double* cl,
+                     double* cd) {
   const double m = p.stall_sharpness;
   const double w = sigmoid(-m * (alpha - p.alpha_stall)) * sigmoid(m * (alpha + p.alpha_stall));
   const double attached = p.cl0 + p.cl_slope * alpha;
-  const double s = std::sin(alpha);
-  *cl = w * attached + (1.0 - w) * 0.5 * p.cd_max * std::sin(2.0 * alpha);
+  *cl = w * attached + (1.0 - w) * p.cd_max * s * c;  // (CDmax/2) sin 2α
   *cd = p.cd0 + w * p.induced * attached * attached + (1.0 - w) * p.cd_max * s * s;
 }
 
-// eqs. 2-3: lift and drag on a patch
-double patch_force(const AeroParams& p, double area, const double normal[3],
-                   const double forward[3], const double vel[3], double force[3]) {
+// The chord: the forward axis projected into the patch plane (unit). When
+// the forward axis is normal to the patch, the in-plane stream direction
+// stands in (needs the stream u); returns false if that fallback was needed
+// but no u was given.
+bool chord_of(const double normal[3], const double forward[3], const double u[3],
+              double chord[3]) {
+  const double fn = dot(forward, normal);
+  for (int i = 0; i < 3; ++i) chord[i] = forward[i] - fn * normal[i];
+  double cn = std::sqrt(dot(chord, chord));
+  if (cn < 1e-9 && !u) return false;
+  if (cn < 1e-9) {
+    // forward axis normal to the patch: take the in-plane stream direction
+    const double un = dot(u, normal);
+    for (int i = 0; i < 3; ++i) chord[i] = -(u[i] - un * normal[i]);
+    cn = std::sqrt(dot(chord, chord));
+  }
+  if (cn < 1e-12) {
+    chord[0] = 1.0, chord[1] = chord[2] = 0.0;
+    cn = 1.0;
+  }
+  for (int i = 0; i < 3; ++i) chord[i] /= cn;
+  return true;
+}
+
+// eqs. 2-3 with the chord known; returns alpha.
+double force_with_chord(const AeroParams& p, double area, const double normal[3],
+                        const double chord[3], const double vel[3], double force[3]) {
   force[0] = force[1] = force[2] = 0.0;
   const double speed2 = dot(vel, vel);
   if (!(speed2 > 1e-18)) return 0.0;
   const double speed = std::sqrt(speed2);
   const double u[3] = {-vel[0] / speed, -vel[1] / speed, -vel[2] / speed};  // stream
-  // chord: the forward axis projected into the patch plane
-  const double fn = dot(forward, normal);
-  double chord[3] = {forward[0] - fn * normal[0], forward[1] - fn * normal[1],
-                     forward[2] - fn * normal[2]};
-  double cn = std::sqrt(dot(chord, chord));
-  if (cn < 1e-12) {
-    // forward axis normal to the patch: take the in-plane stream direction
-    const double un = dot(u, normal);
-    for (int i = 0; i < 3; ++i) chord[i] = -(u[i] - un * normal[i]);
-    cn = std::sqrt(dot(chord, chord));
-    if (cn < 1e-12) {
-      chord[0] = 1.0, chord[1] = chord[2] = 0.0;
-      cn = 1.0;
-    }
-  }
-  for (double& c : chord) c /= cn;
   const double un = dot(u, normal);
-  const double alpha = std::atan2(un, -dot(u, chord));
+  const double ux = -dot(u, chord);
+  const double alpha = std::atan2(un, ux);
+  const double r = std::sqrt(un * un + ux * ux);
+  const double sa = r > 0.0 ? un / r : 0.0, ca = r > 0.0 ? ux / r : 1.0;
   double cl, cd;
-  coefficients(p, alpha, &cl, &cd);
+  coefficients_at(p, alpha, sa, ca, &cl, &cd);
+  // lift: perpendicular to the stream, toward the normal's side when the
+  // air meets the leading edge first (cos α ≥ 0)
   double lift[3] = {normal[0] - un * u[0], normal[1] - un * u[1], normal[2] - un * u[2]};
   const double ln = std::sqrt(dot(lift, lift));
   const double q = 0.5 * p.rho * area * speed2;
-  const double sign = std::cos(alpha) >= 0.0 ? 1.0 : -1.0;
-  for (int i = 0; i < 3; ++i) {
-    const double l = ln > 1e-12 ? sign * lift[i] / ln : 0.0;
-    force[i] = q * (cl * l + cd * u[i]);
-  }
+  const double l = ln > 1e-12 ? (ca >= 0.0 ? 1.0 : -1.0) * q * cl / ln : 0.0;
+  const double dr = q * cd;
+  for (int i = 0; i < 3; ++i) force[i] = l * lift[i] + dr * u[i];
   return alpha;
+}
+
+}  // namespace
+
+void coefficients(const AeroParams& p, double alpha, double* cl, double* cd) {
+  // wrap to (-pi, pi]
+  alpha = std::remainder(alpha, 2.0 * kPi);
+  if (alpha <= -kPi) alpha += 2.0 * kPi;
+  coefficients_at(p, alpha, std::sin(alpha), std::cos(alpha), cl, cd);
+}
+
+// eqs. 2-3: lift and drag on a patch
+double patch_force(const AeroParams& p, double area, const double normal[3],
+                   const double forward[3], const double vel[3], double force[3]) {
+  const double speed2 = dot(vel, vel);
+  if (!(speed2 > 1e-18)) {
+    force[0] = force[1] = force[2] = 0.0;
+    return 0.0;
+  }
+  const double speed = std::sqrt(speed2);
+  const double u[3] = {-vel[0] / speed, -vel[1] / speed, -vel[2] / speed};
+  double chord[3];
+  chord_of(normal, forward, u, chord);
+  return force_with_chord(p, area, normal, chord, vel, force);
 }
 
 void subdivide_triangle(int body, const Vec3& v0, const Vec3& v1, const Vec3& v2, int n,
@@ -168,16 +203,38 @@ namespace {
 
 void apply_patches(const mjModel* m, mjData* d, const AeroParams& p,
                    const std::vector<Patch>& patches, const double forward[3]) {
+  // the patches of one film are consecutive and share body and normal, so
+  // the world normal and the chord are computed once per film
+  int body = -1;
+  const Vec3* local_normal = nullptr;
+  double normal[3] = {0, 0, 0}, chord[3] = {1, 0, 0};
+  bool chord_ok = true;
   for (const Patch& patch : patches) {
     const double* pos = d->xpos + 3 * patch.body;
     const double* mat = d->xmat + 9 * patch.body;
-    double center[3], normal[3], vel[3], force[3];
+    if (patch.body != body || !local_normal || *local_normal != patch.normal) {
+      body = patch.body;
+      local_normal = &patch.normal;
+      rotate(mat, patch.normal.data(), normal);
+      chord_ok = chord_of(normal, forward, nullptr, chord);
+    }
+    double center[3], vel[3], force[3];
     rotate(mat, patch.center.data(), center);
     for (int i = 0; i < 3; ++i) center[i] += pos[i];
-    rotate(mat, patch.normal.data(), normal);
     point_velocity(m, d, patch.body, center, vel);
-    patch_force(p, patch.area, normal, forward, vel, force);
-    add_wrench(d, patch.body, force, center);
+    double u[3];
+    const double sp = std::sqrt(dot(vel, vel));
+    if (sp > 1e-9) {
+      if (!chord_ok) {  // forward axis normal to the film: per-patch fallback
+        for (int i = 0; i < 3; ++i) u[i] = -vel[i] / sp;
+        double c2[3];
+        chord_of(normal, forward, u, c2);
+        force_with_chord(p, patch.area, normal, c2, vel, force);
+      } else {
+        force_with_chord(p, patch.area, normal, chord, vel, force);
+      }
+      add_wrench(d, patch.body, force, center);
+    }
   }
 }
 

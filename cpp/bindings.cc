@@ -341,7 +341,7 @@ NB_MODULE(_core, m) {
           return bare_steps(c.creature, s, n);
         },
         "creature"_a, "settings"_a, "n"_a,
-        "Seconds for n bare mj_step calls on the creature's model from the start state.");
+        "Seconds for n bare mj_step calls replaying the creature's own episode (controls, forces).");
   m.def("time_warp", &time_warp, "tau"_a, "phase"_a, "cycle"_a,
         "Phase transformation t' of one cycle (Fig. 14).");
   m.def("aero_wrench", &py_aero_wrench, "creature"_a, "qpos"_a, "qvel"_a, "aero"_a,

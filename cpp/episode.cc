@@ -97,7 +97,9 @@ void to_body(const double* mat, const double* world, double* local) {
 
 }  // namespace
 
-Result run_episode(const Job& job, const EpisodeSettings& s) {
+Result run_episode(const Job& job, const EpisodeSettings& s) { return run_episode(job, s, nullptr); }
+
+Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>* inputs) {
   const Creature& c = *job.creature;
   const Brain* brain = job.path ? job.brain : nullptr;
   const Path* path = job.path;
@@ -214,6 +216,10 @@ Result run_episode(const Job& job, const EpisodeSettings& s) {
       if (s.aero.enabled) {
         apply_aero(m, d, s.aero, c.films, c.tail, tail_pose, c.fuselage, &tail_scratch);
       }
+      if (inputs) {  // the benchmark replays these through bare mj_step
+        inputs->insert(inputs->end(), d->ctrl, d->ctrl + m->nu);
+        inputs->insert(inputs->end(), d->xfrc_applied, d->xfrc_applied + 6 * m->nbody);
+      }
       mj_step2(m, d);
       time = (static_cast<double>(step) * s.substeps + k + 1) * m->opt.timestep;
       ++substeps_done;
@@ -310,15 +316,36 @@ Result run_episode(const Job& job, const EpisodeSettings& s) {
 double bare_steps(const Creature& c, const EpisodeSettings& s, int n) {
   ErrorGuard guard;
   const mjModel* m = c.model;
+  // fly the real episode once, logging every substep's controls and forces ...
+  EpisodeSettings logged = s;
+  logged.steps = (n + s.substeps - 1) / s.substeps;
+  logged.record = false;
+  std::vector<double> inputs;
+  run_episode(Job{&c, nullptr, nullptr}, logged, &inputs);
+  const int width = m->nu + 6 * m->nbody;
+  const int logged_steps = static_cast<int>(inputs.size() / width);
+  if (logged_steps == 0) return 0.0;
+  // ... then replay the same trajectory through bare mj_step, timed (from the
+  // start again if the episode ended before n substeps)
   std::unique_ptr<mjData, DataDeleter> data(mj_makeData(m));
   mjData* d = data.get();
-  mj_resetData(m, d);
-  d->qpos[2] = s.altitude;
-  d->qvel[0] = s.speed;
-  const auto t0 = std::chrono::steady_clock::now();
-  for (int i = 0; i < n; ++i) mj_step(m, d);
-  const auto t1 = std::chrono::steady_clock::now();
-  return std::chrono::duration<double>(t1 - t0).count();
+  double seconds = 0.0;
+  for (int done = 0; done < n;) {
+    mj_resetData(m, d);
+    d->qpos[2] = s.altitude;
+    d->qvel[0] = s.speed;
+    const int todo = std::min(n - done, logged_steps);
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < todo; ++i) {
+      const double* row = inputs.data() + static_cast<size_t>(i) * width;
+      mju_copy(d->ctrl, row, m->nu);
+      mju_copy(d->xfrc_applied, row + m->nu, 6 * m->nbody);
+      mj_step(m, d);
+    }
+    seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    done += todo;
+  }
+  return seconds;
 }
 
 std::vector<Result> run_batch(const std::vector<Job>& jobs, const EpisodeSettings& settings,

@@ -106,13 +106,17 @@ struct Result {
 };
 
 Result run_episode(const Job& job, const EpisodeSettings& settings);
+// As above; when `inputs` is given, appends every substep's ctrl and
+// xfrc_applied (nu + 6 nbody values) to it.
+Result run_episode(const Job& job, const EpisodeSettings& settings, std::vector<double>* inputs);
 
 // Flies every job; results[i] belongs to jobs[i] whatever `threads`.
 std::vector<Result> run_batch(const std::vector<Job>& jobs, const EpisodeSettings& settings,
                               int threads);
 
-// Seconds taken by n bare mj_step calls on the creature's model (servos
-// holding, no aerodynamics), from the episode's start state.
+// Seconds for n bare mj_step calls on the creature's model, replaying the controls
+// and forces of the first n substeps of its real episode (same trajectory,
+// same constraint load), so the loop's own cost is what the ratio shows.
 double bare_steps(const Creature& creature, const EpisodeSettings& settings, int n);
 
 // Routes mju_user_error to a C++ exception while alive (restores on exit).
