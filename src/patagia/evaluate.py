@@ -1,0 +1,58 @@
+"""Evaluators: fly a batch of genomes and return one Result each, in order.
+Plain data in and out (genomes, a threshold, Results) so that other
+evaluators (Ray, a cluster) can stand in for the local thread pool."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Protocol
+
+from .config import Config
+from .genome import Genome
+
+if TYPE_CHECKING:
+    from .episode import Result
+
+
+class Evaluator(Protocol):
+    """Anything that turns genomes into flight Results, in order, deterministically."""
+
+    def evaluate(self, genomes: list[Genome], cull_threshold: float | None) -> list[Result]:
+        """Results (`patagia.episode.Result`) of `genomes`; `cull_threshold`
+        (or None) ends a flight at the cull step when its fitness is below it."""
+        ...
+
+
+class LocalEvaluator:
+    """Develops each genome here and flies the batch on `workers` C++ threads;
+    the results do not depend on `workers`."""
+
+    def __init__(self, cfg: Config, workers: int = 1, steps: int | None = None,
+                 record: bool = False) -> None:
+        if workers < 1:
+            raise ValueError(f"workers = {workers}: expected at least 1")
+        self.cfg, self.workers, self.steps, self.record = cfg, workers, steps, record
+
+    def evaluate(self, genomes: list[Genome], cull_threshold: float | None) -> list[Result]:
+        from .develop import develop
+        from .episode import Result, episode_settings, fly
+
+        creatures, failed = [], {}
+        for k, g in enumerate(genomes):
+            try:
+                creatures.append(develop(g, self.cfg))
+            except Exception as e:  # noqa: BLE001 - a genome MuJoCo refuses is a blow-up, not a crash
+                failed[k] = f"development failed: {type(e).__name__}: {e}"
+        settings = episode_settings(self.cfg, steps=self.steps, record=self.record,
+                                    cull_threshold=cull_threshold)
+        flown = iter(fly(creatures, settings, threads=self.workers) if creatures else [])
+        out = []
+        for k in range(len(genomes)):
+            if k in failed:
+                z = self.cfg.sim.altitude
+                out.append(Result(fitness=0.0, time_aloft=0.0, end_reason="blowup",
+                                  distance_forward=0.0, mean_speed=0.0, mean_sink_rate=0.0,
+                                  mean_power_per_kg=0.0, final_position=[0.0, 0.0, z],
+                                  steps=0, error=failed[k]))
+            else:
+                out.append(next(flown))
+        return out

@@ -1,0 +1,404 @@
+"""Stage 1 (paper: Evolution Process, Results; DESIGN.md §2.5): evolve body and
+gait with the paper's GA. Fitness is eq. 11 from the C++ episode (plus the
+optional energy-holding term of config `[stage1]`); at a quarter of the period
+a flight is culled when its fitness is below ⅕ of the previous generation's
+least fitness (only when that is positive). Every finished generation is
+checkpointed, so `patagia evolve --resume` continues a killed run exactly."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import operators
+from .config import Config, ConfigError
+from .evaluate import Evaluator, LocalEvaluator
+from .ga import Breeding, Variation, n_elites, next_generation
+from .genome import Genome, GenomeError, random_genome
+from .rundir import RunDir, RunDirError, write_atomic
+
+STAGE = "stage1"
+HISTORY_COLUMNS = ["generation", "best", "mean", "median", "aloft", "culled", "blowups",
+                   "seconds"]
+# metrics kept per individual in the checkpoint (from episode.Result)
+METRICS = ("time_aloft", "end_reason", "distance_forward", "mean_speed", "mean_sink_rate",
+           "mean_power_per_kg", "steps")
+# keys `--set` may change on --resume (everything else would change the run)
+RESUMABLE_KEYS = ("ga.generations",)
+
+
+# ------------------------------------------------------------------ variation
+def variation(cfg: Config) -> Variation[Genome]:
+    """The genome operators with this config's ranges and rates."""
+    r, ga = cfg.genome, cfg.ga
+    return Variation(
+        random=partial(operators.random_individual, r=r),
+        mutate=partial(operators.mutate, r=r, rate=ga.mutation_rate, scale=ga.mutation_scale),
+        crossover=partial(operators.crossover, r=r, points=ga.crossover_points),
+        graft=partial(operators.graft, r=r),
+    )
+
+
+# -------------------------------------------------------------------- fitness
+def needs_recording(cfg: Config) -> bool:
+    return cfg.stage1.energy
+
+
+def energy_term(recording: dict[str, np.ndarray], result: Any, cfg: Config) -> float:
+    """Optional term (DESIGN.md §2.5): energy height z + v²/2g gained from the
+    settling time to the end (a glider loses its sink rate × time, level flight
+    nothing), minus a soft penalty on servo power above the budget and on roll
+    or pitch beyond the attitude limit. A flight that ends before settling is
+    scored from its start."""
+    s, g = cfg.stage1, cfg.sim.gravity
+    t, qpos, qvel = recording["time"], recording["qpos"], recording["qvel"]
+    height = qpos[:, 2] + (qvel[:, :3] ** 2).sum(axis=1) / (2.0 * g)
+    start = int(np.searchsorted(t, s.settle - 1e-9)) if t[-1] >= s.settle else 0
+    gained = float(height[-1] - height[start])
+    if not math.isfinite(gained):  # a blow-up: all energy height counts as lost
+        gained = -(cfg.sim.altitude + cfg.sim.speed ** 2 / (2.0 * g))
+    term = s.energy_weight * gained
+    term -= s.power_weight * max(0.0, result.mean_power_per_kg - s.power_budget) * \
+        result.time_aloft
+    w, x, y, z = (qpos[:, k] for k in range(3, 7))
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    excess = np.maximum(0.0, np.abs(roll) - s.attitude_limit) + \
+        np.maximum(0.0, np.abs(pitch) - s.attitude_limit)
+    excess = np.nan_to_num(excess[1:], nan=math.pi)
+    term -= s.attitude_weight * float(excess.sum()) * cfg.sim.control_dt
+    return term
+
+
+def score(result: Any, cfg: Config) -> dict[str, Any]:
+    """The per-individual record kept in checkpoints: fitness (what the GA
+    ranks), eq11 (the C++ episode's eq. 11 value, used for the cull) and metrics."""
+    eq11 = float(result.fitness)
+    end = result.end_reason
+    if not math.isfinite(eq11):
+        eq11, end = 0.0, "blowup"
+    fitness = eq11
+    if needs_recording(cfg) and result.recording is not None and not result.error:
+        fitness = eq11 + energy_term(result.recording, result, cfg)
+    rec = {"fitness": fitness, "eq11": eq11}
+    for k in METRICS:
+        v = getattr(result, k)
+        rec[k] = v if isinstance(v, str | int) else (float(v) if math.isfinite(v) else 0.0)
+    rec["end_reason"] = end
+    return rec
+
+
+def cull_threshold(prev_least: float | None, cfg: Config) -> float | None:
+    """⅕ (fitness.cull_ratio) of the previous generation's least fitness, when positive."""
+    if prev_least is None or not prev_least > 0:
+        return None
+    return cfg.fitness.cull_ratio * prev_least
+
+
+# ---------------------------------------------------------------- run state
+@dataclass
+class Generation:
+    """One evaluated generation."""
+
+    number: int
+    population: list[Genome]
+    records: list[dict[str, Any]]
+
+    @property
+    def fitness(self) -> list[float]:
+        return [r["fitness"] for r in self.records]
+
+    @property
+    def best_index(self) -> int:
+        f = self.fitness
+        return max(range(len(f)), key=lambda k: (f[k], -k))
+
+    @property
+    def least_eq11(self) -> float:
+        return min(r["eq11"] for r in self.records)
+
+
+@dataclass
+class Evolution:
+    """What `evolve` returns."""
+
+    run: RunDir
+    best: Genome
+    best_record: dict[str, Any]
+    history: list[dict[str, Any]] = field(default_factory=list)
+    evaluations: int = 0
+
+
+def history_row(gen: Generation, seconds: float) -> dict[str, Any]:
+    f = gen.fitness
+    ends = [r["end_reason"] for r in gen.records]
+    return {"generation": gen.number, "best": max(f), "mean": statistics.fmean(f),
+            "median": statistics.median(f), "aloft": ends.count("timeout"),
+            "culled": ends.count("culled"), "blowups": ends.count("blowup"),
+            "seconds": round(seconds, 3)}
+
+
+def _checkpoint_state(gen: Generation, rng: np.random.Generator, history: list[dict],
+                      evaluations: int) -> dict[str, Any]:
+    return {
+        "generation": gen.number,
+        "population": [g.to_dict() for g in gen.population],
+        "records": gen.records,
+        "fitness": gen.fitness,
+        "prev_least": gen.least_eq11,  # the next generation's cull reference
+        "rng": rng.bit_generator.state,
+        "history": history,
+        "evaluations": evaluations,
+    }
+
+
+def _restore(doc: dict[str, Any], cfg: Config, path: Path) -> tuple[Generation, dict, list, int]:
+    try:
+        population = [Genome.from_dict(g, cfg.genome) for g in doc["population"]]
+        records = [dict(r) for r in doc["records"]]
+        number = int(doc["generation"])
+        rng_state = dict(doc["rng"])
+        history = [dict(h) for h in doc["history"]]
+        evaluations = int(doc.get("evaluations", 0))
+    except (KeyError, TypeError, ValueError, GenomeError) as e:
+        raise RunDirError(f"checkpoint in {path} does not match this config: {e}") from None
+    if len(records) != len(population) or len(history) != number + 1:
+        raise RunDirError(f"checkpoint in {path} is inconsistent (population, records and "
+                          "history lengths disagree)")
+    return Generation(number, population, records), rng_state, history, evaluations
+
+
+# ------------------------------------------------------------------ progress
+class _Progress:
+    """A live rich progress bar on a terminal, one line per generation otherwise."""
+
+    def __init__(self, total_generations: int, total_evaluations: int, enabled: bool) -> None:
+        from rich.console import Console
+
+        self.console = Console(stderr=True)
+        self.live = enabled and self.console.is_terminal
+        self.enabled = enabled
+        self.total_generations = total_generations
+        self.t0 = time.perf_counter()
+        self.evals = 0
+        self.progress = None
+        if self.live:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            self.progress = Progress(
+                TextColumn("gen {task.fields[gen]}"), BarColumn(), MofNCompleteColumn(),
+                TextColumn("best {task.fields[best]} mean {task.fields[mean]} "
+                           "aloft {task.fields[aloft]} {task.fields[eps]} eval/s"),
+                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                console=self.console, transient=False)
+            self.task = self.progress.add_task("evolve", total=total_evaluations, gen="-",
+                                               best="-", mean="-", aloft="-", eps="-")
+
+    def __enter__(self) -> _Progress:
+        if self.progress is not None:
+            self.progress.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+    def _eps(self) -> str:
+        dt = time.perf_counter() - self.t0
+        return f"{self.evals / dt:.1f}" if dt > 0 else "-"
+
+    def advance(self, n: int, generation: int) -> None:
+        self.evals += n
+        if self.progress is not None:
+            self.progress.update(self.task, advance=n, eps=self._eps(),
+                                 gen=f"{generation}/{self.total_generations - 1}")
+
+    def skip(self, n: int) -> None:
+        if self.progress is not None:
+            self.progress.update(self.task, advance=n)
+
+    def generation_done(self, row: dict[str, Any], n: int) -> None:
+        text = dict(best=f"{row['best']:.1f}", mean=f"{row['mean']:.1f}",
+                    aloft=f"{row['aloft']}/{n}")
+        if self.progress is not None:
+            self.progress.update(self.task, **text)
+        elif self.enabled:
+            print(f"gen {row['generation']}/{self.total_generations - 1} best {text['best']} "
+                  f"mean {text['mean']} median {row['median']:.1f} aloft {text['aloft']} "
+                  f"culled {row['culled']} blowups {row['blowups']} {row['seconds']:.1f} s "
+                  f"{self._eps()} eval/s", file=sys.stderr, flush=True)
+
+
+# -------------------------------------------------------------------- driver
+def _evaluate(evaluator: Evaluator, genomes: list[Genome], threshold: float | None,
+              cfg: Config, chunk: int, report: Callable[[int], None]) -> list[dict[str, Any]]:
+    records: list[dict[str, Any]] = []
+    for k in range(0, len(genomes), chunk):
+        part = genomes[k:k + chunk]
+        records += [score(r, cfg) for r in evaluator.evaluate(part, threshold)]
+        report(len(part))
+    return records
+
+
+def _finish(run: RunDir, gen: Generation, cfg: Config) -> tuple[Genome, dict[str, Any]]:
+    from .develop import export_mjcf
+
+    best = gen.population[gen.best_index]
+    write_atomic(run.path / "best.xml", export_mjcf(best, cfg))
+    write_atomic(run.path / "best.json", best.to_json() + "\n")
+    return best, gen.records[gen.best_index]
+
+
+def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
+           resume: bool = False, overwrite: bool = False, evaluator: Evaluator | None = None,
+           progress: bool = False) -> Evolution:
+    """Run (or resume) stage 1 into the run folder `out`.
+
+    `cfg.ga.generations` generations are evaluated, generation 0 being random.
+    On resume the folder's config.toml is authoritative except for the keys in
+    RESUMABLE_KEYS, which the caller may have changed in `cfg`."""
+    out = Path(out)
+    total = cfg.ga.generations
+    if total < 1:
+        raise ConfigError(f"ga.generations = {total}: evolve needs at least 1")
+    if cfg.ga.population < 2:
+        raise ConfigError(f"ga.population = {cfg.ga.population}: expected at least 2")
+    size = cfg.ga.population
+    rng = np.random.default_rng(seed)
+    state: Generation | None = None
+    history: list[dict[str, Any]] = []
+    evaluations = 0
+    if resume:
+        run = RunDir.open(out, STAGE)
+        doc, warnings = run.read_checkpoint(STAGE)
+        for w in warnings:
+            print(f"patagia: warning: {w}; resuming from generation {doc['generation']} "
+                  "(checkpoint.prev.json)", file=sys.stderr)
+        state, rng_state, history, evaluations = _restore(doc, cfg, out)
+        rng.bit_generator.state = rng_state
+        if state.number >= total:
+            raise ConfigError(f"ga.generations = {total}: the run in {out} already has "
+                              f"{state.number + 1} generations")
+        if state.number < total - 1:  # continuing: the old result no longer stands
+            (out / "best.json").unlink(missing_ok=True)
+            (out / "best.xml").unlink(missing_ok=True)
+    else:
+        run = RunDir.create(out, STAGE, seed, overwrite=overwrite)
+    write_atomic(out / "config.toml", cfg.dumps())
+
+    evaluator = evaluator or LocalEvaluator(cfg, workers=workers, record=needs_recording(cfg))
+    chunk = max(8, 8 * workers)
+    elites = n_elites(size, cfg.ga.elite)
+    planned = size + (total - 1) * (size - elites)
+    breeding, ops = Breeding.from_config(cfg.ga), variation(cfg)
+
+    def commit(gen: Generation, seconds: float) -> None:
+        row = history_row(gen, seconds)
+        history.append(row)
+        best = gen.population[gen.best_index]
+        write_atomic(run.generation_path(gen.number), best.to_json() + "\n")
+        run.write_history(HISTORY_COLUMNS, history)
+        run.write_checkpoint(STAGE, _checkpoint_state(gen, rng, history, evaluations))
+        bar.generation_done(row, len(gen.population))
+
+    with _Progress(total, planned, enabled=progress) as bar:
+        if state is None:
+            t0 = time.perf_counter()
+            population = [random_genome(rng, cfg.genome) for _ in range(size)]
+            records = _evaluate(evaluator, population, None, cfg, chunk,
+                                lambda n: bar.advance(n, 0))
+            evaluations += len(population)
+            state = Generation(0, population, records)
+            commit(state, time.perf_counter() - t0)
+        else:
+            bar.skip(size + state.number * (size - elites))
+        while state.number < total - 1:
+            t0 = time.perf_counter()
+            number = state.number + 1
+            off = next_generation(state.population, state.fitness, rng, ops, breeding, size)
+            n_el = off.kinds.count("elite")
+            # elites are unchanged and flights deterministic: they keep their records
+            kept = [dict(state.records[p[0]]) for p in off.parents[:n_el]]
+            threshold = cull_threshold(state.least_eq11, cfg)
+            fresh = _evaluate(evaluator, off.population[n_el:], threshold, cfg, chunk,
+                              lambda n, g=number: bar.advance(n, g))
+            evaluations += len(fresh)
+            state = Generation(number, off.population, kept + fresh)
+            commit(state, time.perf_counter() - t0)
+    best, record = _finish(run, state, cfg)
+    return Evolution(run=run, best=best, best_record=record, history=history,
+                     evaluations=evaluations)
+
+
+# ------------------------------------------------------------------------ CLI
+def cmd_evolve(args: argparse.Namespace) -> int:
+    from .cli import UsageError
+
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: expected at least 1")
+    out = Path(args.out)
+    try:
+        if args.resume:
+            if args.config:
+                raise UsageError("--config cannot be used with --resume: the run folder's "
+                                 "config.toml is used")
+            run = RunDir.open(out, STAGE)
+            meta = run.meta()
+            seed = int(meta.get("seed", 0))
+            if args.seed is not None and args.seed != seed:
+                raise UsageError(f"--seed {args.seed}: the run in {out} uses seed {seed}")
+            cfg = Config.load(out / "config.toml")
+            for item in args.set or []:
+                key = item.partition("=")[0].strip()
+                if key not in RESUMABLE_KEYS:
+                    raise UsageError(f"--set {item!r}: only {', '.join(RESUMABLE_KEYS)} can "
+                                     "change on --resume")
+            cfg.apply_overrides(args.set or [])
+        else:
+            from .cli import _config
+
+            cfg = _config(args)
+            seed = 0 if args.seed is None else args.seed
+        result = evolve(cfg, out, seed=seed, workers=args.workers, resume=args.resume,
+                        overwrite=args.overwrite, progress=not args.quiet)
+    except RunDirError as e:
+        raise UsageError(str(e)) from None
+    rec = result.best_record
+    print(f"best fitness {rec['fitness']:.4g} (time aloft {rec['time_aloft']:.4g} s, "
+          f"{rec['end_reason']}) after {len(result.history)} generations; "
+          f"{result.evaluations} evaluations; best genome in {out / 'best.json'}")
+    return 0
+
+
+def register_cli(subparsers, common) -> None:
+    p = subparsers.add_parser(
+        "evolve", help="stage 1: evolve body and gait (the paper's GA) into a run folder")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="flight threads (results do not "
+                   "depend on it)")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help="continue the run in DIR from its last finished generation")
+    mode.add_argument("--overwrite", action="store_true",
+                      help="replace the run in DIR (removes only run files)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    common(p)
+    p.set_defaults(func=cmd_evolve)

@@ -1,0 +1,285 @@
+"""Stage 1 end to end on tiny real runs (real MuJoCo, real files, a real
+`kill -9`): elitism, cull threshold, run folder contents, resume equals the
+uninterrupted run, thread-count independence, corrupted checkpoints."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from patagia import cli
+from patagia.config import Config
+from patagia.episode import Result
+from patagia.evaluate import LocalEvaluator
+from patagia.genome import Genome
+from patagia.stage1 import HISTORY_COLUMNS, cull_threshold, energy_term, evolve
+
+TINY = ["ga.population=12", "ga.generations=4", "fitness.steps=100"]
+
+
+def tiny_config(extra: list[str] | None = None) -> Config:
+    cfg = Config()
+    cfg.apply_overrides(TINY + (extra or []))
+    return cfg
+
+
+def history(run: Path) -> list[dict[str, str]]:
+    """history.csv without the wall-clock column (the one thing allowed to differ)."""
+    with open(run / "history.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+
+def run_files(run: Path) -> dict[str, str]:
+    """Every genome the run wrote, by name."""
+    out = {"best.json": (run / "best.json").read_text()}
+    for f in sorted((run / "generations").glob("*.json")):
+        out[f.name] = f.read_text()
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """A tiny uninterrupted run (2 workers)."""
+    out = tmp_path_factory.mktemp("ref") / "run"
+    evolve(tiny_config(), out, seed=3, workers=2)
+    return out
+
+
+# ------------------------------------------------------------------- the run
+def test_tiny_evolve_writes_a_complete_run_folder(reference):
+    names = {p.name for p in reference.iterdir()}
+    assert {"meta.json", "config.toml", "history.csv", "checkpoint.json",
+            "checkpoint.prev.json", "best.json", "best.xml", "generations"} <= names
+    assert sorted(p.name for p in (reference / "generations").iterdir()) == \
+        [f"gen_{k:04d}.json" for k in range(4)]
+    assert json.loads((reference / "meta.json").read_text())["stage"] == "stage1"
+    assert Config.load(reference / "config.toml").to_dict() == tiny_config().to_dict()
+    with open(reference / "history.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == HISTORY_COLUMNS and [int(r["generation"]) for r in rows] == [0, 1, 2, 3]
+    for r in rows:
+        assert float(r["best"]) >= float(r["median"]) and float(r["best"]) >= float(r["mean"])
+        assert 0 <= int(r["aloft"]) + int(r["culled"]) + int(r["blowups"]) <= 12
+    # the MJCF loads in plain MuJoCo and best.json is the last generation's best
+    import mujoco
+
+    mujoco.MjModel.from_xml_string((reference / "best.xml").read_text())
+    assert (reference / "best.json").read_text() == \
+        (reference / "generations/gen_0003.json").read_text()
+
+
+def test_elitism_never_loses_the_best_and_the_best_is_what_it_flew(reference):
+    best = [float(r["best"]) for r in history(reference)]
+    assert all(b >= a for a, b in zip(best, best[1:], strict=False))
+    assert best[-1] >= best[0]
+    last = json.loads((reference / "checkpoint.json").read_text())
+    before = json.loads((reference / "checkpoint.prev.json").read_text())
+    # the previous generation's two best head the last one unchanged, with their records
+    order = sorted(range(12), key=lambda k: -before["fitness"][k])[:2]
+    assert last["population"][:2] == [before["population"][k] for k in order]
+    assert last["records"][:2] == [before["records"][k] for k in order]
+    assert last["population"][0] == json.loads((reference / "generations/gen_0002.json")
+                                               .read_text())
+    # best.json is the last generation's best, and re-flying it gives its fitness exactly
+    k = max(range(12), key=lambda i: last["fitness"][i])
+    assert last["population"][k] == json.loads((reference / "best.json").read_text())
+    assert last["records"][k]["end_reason"] != "culled"  # so the cull cannot change it
+    flown = LocalEvaluator(tiny_config()).evaluate([Genome.from_dict(last["population"][k])],
+                                                   None)[0]
+    assert flown.fitness == last["fitness"][k] == best[-1]
+
+
+def test_same_seed_gives_the_same_run_with_one_or_two_workers(reference, tmp_path):
+    evolve(tiny_config(), tmp_path / "one", seed=3, workers=1)
+    assert history(tmp_path / "one") == history(reference)
+    assert run_files(tmp_path / "one") == run_files(reference)
+
+
+def test_cull_threshold_is_a_fifth_of_the_previous_least_fitness_when_positive(tmp_path):
+    cfg = tiny_config(["ga.generations=3"])
+    assert cull_threshold(500.0, cfg) == pytest.approx(100.0)
+    assert cull_threshold(-3.0, cfg) is None and cull_threshold(0.0, cfg) is None
+    assert cull_threshold(None, cfg) is None
+
+    class Spy(LocalEvaluator):
+        thresholds: list = []
+
+        def evaluate(self, genomes, threshold):
+            self.thresholds.append(threshold)
+            return super().evaluate(genomes, threshold)
+
+    spy = Spy(cfg, workers=2)
+    evolve(cfg, tmp_path / "run", seed=5, evaluator=spy)
+    ckpt = json.loads((tmp_path / "run/checkpoint.prev.json").read_text())  # generation 1
+    assert spy.thresholds[0] is None  # generation 0 has nobody to compare with
+    least1 = min(r["eq11"] for r in ckpt["records"])
+    assert spy.thresholds[-1] == pytest.approx(0.2 * least1) if least1 > 0 else \
+        spy.thresholds[-1] is None
+
+
+# -------------------------------------------------------------------- resume
+def test_resume_after_kill_9_equals_the_uninterrupted_run(tmp_path):
+    sets = ["ga.population=8", "ga.generations=6", "fitness.steps=100"]
+    cfg = Config()
+    cfg.apply_overrides(sets)
+    evolve(cfg, tmp_path / "ref", seed=11, workers=2)
+
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "patagia.cli", "evolve", "--out", str(out), "--seed", "11",
+           "--workers", "2", "--quiet"]
+    for s in sets:
+        cmd += ["--set", s]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    killed_at = None
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            gen = json.loads((out / "checkpoint.json").read_text())["generation"]
+        except (OSError, ValueError, KeyError):
+            gen = -1
+        if gen >= 1:
+            os.kill(proc.pid, signal.SIGKILL)
+            killed_at = gen
+            break
+        time.sleep(0.01)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
+    assert killed_at is not None and not (out / "best.json").exists()
+    # a run in progress already flies its last finished generation's best
+    assert cli.load_creature_genome(str(out), cfg) is not None
+
+    assert cli.main(["evolve", "--out", str(out), "--resume", "--workers", "1", "--quiet"]) == 0
+    assert history(out) == history(tmp_path / "ref")
+    assert run_files(out) == run_files(tmp_path / "ref")
+
+
+def test_truncated_checkpoint_falls_back_to_the_previous_one(reference, tmp_path, capsys):
+    out = tmp_path / "run"
+    evolve(tiny_config(["ga.generations=3"]), out, seed=3, workers=2)
+    ckpt = out / "checkpoint.json"
+    text = ckpt.read_text()
+    ckpt.write_text(text[: len(text) // 2])  # a crash mid-write on a filesystem without rename
+    assert cli.main(["evolve", "--out", str(out), "--resume", "--quiet",
+                     "--set", "ga.generations=4"]) == 0
+    err = capsys.readouterr().err
+    assert "truncated or corrupted" in err and "generation 1" in err
+    assert history(out) == history(reference)
+    assert run_files(out) == run_files(reference)
+
+
+def test_a_corrupted_checkpoint_with_valid_json_is_refused(tmp_path, capsys):
+    out = tmp_path / "run"
+    evolve(tiny_config(["ga.generations=2"]), out, seed=1)
+    for name in ("checkpoint.json", "checkpoint.prev.json"):
+        doc = json.loads((out / name).read_text())
+        doc["fitness"][0] += 1.0  # one flipped value: the checksum catches it
+        (out / name).write_text(json.dumps(doc))
+    assert cli.main(["evolve", "--out", str(out), "--resume", "--quiet",
+                     "--set", "ga.generations=3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "checksum mismatch" in err
+
+
+# ------------------------------------------------------------------- the CLI
+def test_existing_folder_is_refused_without_resume_or_overwrite(reference, tmp_path, capsys):
+    before = (reference / "history.csv").read_text()
+    assert cli.main(["evolve", "--out", str(reference), "--quiet"] +
+                    [a for s in TINY for a in ("--set", s)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--resume" in err and "--overwrite" in err
+    assert (reference / "history.csv").read_text() == before
+
+
+def test_overwrite_replaces_only_run_files(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "history.csv").write_text("stale")
+    args = ["evolve", "--out", str(out), "--overwrite", "--quiet"] + \
+        [a for s in TINY + ["ga.generations=1"] for a in ("--set", s)]
+    assert cli.main(args) == 0
+    assert (out / "notes.txt").read_text() == "mine"
+    assert len(history(out)) == 1
+
+
+def test_resume_refuses_other_stages_and_changed_settings(reference, tmp_path, capsys):
+    other = tmp_path / "stage2run"
+    other.mkdir()
+    (other / "meta.json").write_text(json.dumps({"format": "patagia.run", "version": 1,
+                                                 "stage": "stage2", "seed": 0}))
+    assert cli.main(["evolve", "--out", str(other), "--resume"]) == 2
+    assert "stage2" in capsys.readouterr().err
+    assert cli.main(["evolve", "--out", str(reference), "--resume", "--set",
+                     "ga.population=20"]) == 2
+    assert "ga.generations" in capsys.readouterr().err
+    assert cli.main(["evolve", "--out", str(reference), "--resume", "--seed", "4"]) == 2
+    assert "seed 3" in capsys.readouterr().err
+    assert cli.main(["evolve", "--out", str(tmp_path / "none"), "--resume"]) == 2
+    assert cli.main(["evolve", "--out", str(reference), "--resume", "--set",
+                     "ga.generations=2"]) == 2  # fewer than it already has
+
+
+# ------------------------------------------------------------ energy term
+def _flight(z: np.ndarray, vx: np.ndarray, roll: np.ndarray | None = None,
+            dt: float = 0.05) -> dict[str, np.ndarray]:
+    n = len(z)
+    qpos = np.zeros((n, 7))
+    qpos[:, 2] = z
+    r = np.zeros(n) if roll is None else roll
+    qpos[:, 3], qpos[:, 4] = np.cos(r / 2), np.sin(r / 2)  # rotation about x
+    qvel = np.zeros((n, 6))
+    qvel[:, 0] = vx
+    return {"time": np.arange(n) * dt, "qpos": qpos, "qvel": qvel}
+
+
+def _result(power: float = 100.0, aloft: float = 30.0) -> Result:
+    return Result(fitness=0.0, time_aloft=aloft, end_reason="timeout", distance_forward=0.0,
+                  mean_speed=0.0, mean_sink_rate=0.0, mean_power_per_kg=power,
+                  final_position=[0, 0, 0], steps=600)
+
+
+def test_energy_term_rewards_holding_energy_height_not_trading_speed():
+    cfg = Config()
+    cfg.apply_overrides(["stage1.energy=true"])
+    t = np.arange(601) * 0.05  # 30 s
+    level = _flight(np.full(601, 1000.0), np.full(601, 50.0))
+    assert energy_term(level, _result(), cfg) == pytest.approx(0.0, abs=1e-9)
+    glide = _flight(1000.0 - 9.0 * t, np.full(601, 50.0))  # sinks 9 m/s; scored from 5 s
+    assert energy_term(glide, _result(), cfg) == pytest.approx(-9.0 * 25.0)
+    # climbing by slowing down: height gained = kinetic height lost, term 0
+    v = np.linspace(50.0, 34.0, 601)
+    zoom = _flight(1000.0 + (50.0**2 - v**2) / (2 * 9.81), v)
+    assert energy_term(zoom, _result(), cfg) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_energy_term_penalises_power_above_budget_and_steep_attitude():
+    cfg = Config()
+    cfg.apply_overrides(["stage1.energy=true", "stage1.power_weight=2.0",
+                         "stage1.attitude_weight=10.0"])
+    level = _flight(np.full(601, 1000.0), np.full(601, 50.0))
+    assert energy_term(level, _result(power=250.0, aloft=30.0), cfg) == \
+        pytest.approx(-2.0 * 50.0 * 30.0)
+    roll = np.zeros(601)
+    roll[100:120] = math.radians(90)  # 20 control steps = 1 s at 90°, 30° past the limit
+    rolled = _flight(np.full(601, 1000.0), np.full(601, 50.0), roll)
+    assert energy_term(rolled, _result(), cfg) == pytest.approx(-10.0 * math.radians(30))
+
+
+def test_evolve_with_the_energy_term_ranks_by_it(tmp_path):
+    cfg = tiny_config(["ga.generations=1", "stage1.energy=true", "stage1.settle=1.0"])
+    evolve(cfg, tmp_path / "run", seed=2, workers=2)
+    ckpt = json.loads((tmp_path / "run/checkpoint.json").read_text())
+    deltas = [r["fitness"] - r["eq11"] for r in ckpt["records"]]
+    assert all(d < 0 for d in deltas)  # every random creature loses energy height
+    assert cfg.stage1.energy and not Config().stage1.energy  # off by default
