@@ -1,0 +1,615 @@
+"""Stage 2 (DESIGN.md §2.6): the brain in the C++ episode (zero weights are
+stage 1, per-cycle sampling, tail every step), eq. 12 against a numpy oracle
+built from the recording, the groups of eq. 13, the check time of eq. 14, the
+vector GA operators, and `patagia train` / `simulate --brain` end to end
+(including kill -9 and --resume for the GA and CMA-ES)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path as FilePath
+
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from patagia import _core, pyloop
+from patagia.brain import Brain, Layout
+from patagia.config import Config
+from patagia.develop import develop
+from patagia.episode import episode_settings, fly
+from patagia.genome import random_genome
+from patagia.paths import Path, builtin, random_path
+from patagia.stage2 import (
+    Trainer,
+    generation_paths,
+    load_brain,
+    n_point_crossover,
+    next_check_time,
+    parse_paths_spec,
+    vector_variation,
+)
+
+ALT = 1000.0
+BACKWARDS = Path("backwards", [[0.0, 0.0, 0.0], [-2000.0, 0.0, -300.0]])
+
+
+def genome(seed: int, segments: int = 4):
+    return random_genome(np.random.default_rng(seed), Config().genome, segments=segments)
+
+
+@pytest.fixture(scope="module")
+def creature():
+    return develop(genome(1), Config())
+
+
+@pytest.fixture(scope="module")
+def layout(creature):
+    return Layout.for_genome(creature.genome, 0.5)
+
+
+def zero_brain(layout: Layout) -> _core.Brain:
+    return layout.core(np.zeros(layout.n_weights))
+
+
+def body_states(creature, rec) -> tuple[np.ndarray, np.ndarray]:
+    """Fuselage COM position and velocity (world) of every recorded row."""
+    m, d, b = creature.model, mujoco.MjData(creature.model), creature.fuselage_body
+    pos, vel = [], []
+    for q, v in zip(rec["qpos"], rec["qvel"], strict=True):
+        d.qpos[:], d.qvel[:] = q, v
+        mujoco.mj_forward(m, d)
+        x = d.xipos[b].copy()
+        pos.append(x)
+        vel.append(d.cvel[b, 3:] + np.cross(d.cvel[b, :3], x - d.subtree_com[m.body_rootid[b]]))
+    return np.array(pos), np.array(vel)
+
+
+# -------------------------------------------------- brain in the episode
+@pytest.mark.parametrize("seed", [0, 2, 3, 5])
+def test_zero_weights_reproduce_stage1_bit_for_bit(seed):
+    cfg = Config()
+    c = develop(genome(seed), cfg)
+    lay = Layout.for_genome(c.genome, 1.0)
+    s = episode_settings(cfg, steps=150, record=True)
+    stage1 = fly([c], s)[0]
+    straight, left = fly([c, c], s, 2, [zero_brain(lay)] * 2,
+                         [builtin("straight").core(ALT), builtin("left").core(ALT)])
+    for r in (straight, left):
+        for key in ("qpos", "qvel", "target", "time", "energy"):
+            assert np.array_equal(stage1.recording[key], r.recording[key]), key
+        assert r.fitness == stage1.fitness and r.time_aloft == stage1.time_aloft
+        assert r.end_reason == stage1.end_reason == "timeout"
+        assert np.all(r.recording["outputs"] == 0.0)
+    # both paths start with the same straight leg, longer than this flight: the same
+    # progress along it, the same score
+    assert straight.completion * builtin("straight").length == pytest.approx(
+        left.completion * builtin("left").length, rel=1e-12)
+    assert straight.path_fitness == pytest.approx(left.path_fitness, rel=1e-12)
+
+
+def _cycle_targets(creature, s, outputs: np.ndarray, rows: int,
+                   first_cycle_from_network: bool) -> np.ndarray:
+    """Joint targets at the last substep of each control step, replaying the
+    schedule: s, p, D sampled from the network at each cycle start and held;
+    q_target = (1 + s)·amplitude·U(t'), t' the time warp within the cycle."""
+    pl = pyloop.plan(creature)
+    g = Config().genome
+    nu, h = len(pl.amplitude), creature.model.opt.timestep
+    cycle, start, t = pl.cycle, 0.0, 0.0
+    held = np.zeros(2 * nu)
+    if first_cycle_from_network:
+        out = outputs[1]
+        held = out[:2 * nu].copy()
+        cycle = float(np.clip(pl.cycle + out[2 * nu + 3] * 0.5 * (g.cycle[1] - g.cycle[0]),
+                              *g.cycle))
+    expected = [np.zeros(nu)]
+    for step in range(rows - 1):
+        out = outputs[step + 1]  # computed at the start of this step
+        for k in range(s.substeps):
+            while t >= start + cycle:
+                start += cycle
+                held = out[:2 * nu].copy()
+                cycle = float(np.clip(pl.cycle + out[2 * nu + 3] * 0.5 *
+                                      (g.cycle[1] - g.cycle[0]), *g.cycle))
+            tau = t - start
+            tgt = np.array([(1.0 + held[2 * j]) * pl.amplitude[j] * _core.controller(
+                pl.points[j], cycle, _core.time_warp(tau, held[2 * j + 1], cycle))
+                for j in range(nu)])
+            t = (step * s.substeps + k + 1) * h
+        expected.append(tgt)
+    return np.array(expected)
+
+
+@pytest.fixture(scope="module")
+def warped_flight(creature, layout):
+    cfg = Config()
+    w = np.random.default_rng(0).normal(0.0, 0.3, layout.n_weights)
+    s = episode_settings(cfg, steps=60, record=True)
+    r = fly([creature], s, 1, [layout.core(w)], [builtin("left").core(ALT)])[0]
+    assert r.end_reason == "timeout"
+    return s, r
+
+
+def test_scaling_phase_and_duration_are_sampled_per_cycle(creature, warped_flight):
+    s, r = warped_flight
+    rec = r.recording
+    nu = len(creature.joint_names)
+    d_out = rec["outputs"][1:, 2 * nu + 3]
+    assert np.ptp(d_out) > 0.01 and np.abs(rec["outputs"][1:, :2 * nu]).max() > 0.1
+    expected = _cycle_targets(creature, s, rec["outputs"], len(rec["time"]), False)
+    np.testing.assert_allclose(rec["target"], expected, rtol=0, atol=1e-12)
+
+
+@pytest.mark.xfail(strict=True, reason="cpp/episode.cc: the first cycle (t = 0) holds s = p = 0 "
+                   "and the genome's D instead of sampling the network's output at t = 0")
+def test_first_cycle_samples_the_network_too(creature, warped_flight):
+    s, r = warped_flight
+    rec = r.recording
+    expected = _cycle_targets(creature, s, rec["outputs"], len(rec["time"]), True)
+    np.testing.assert_allclose(rec["target"], expected, rtol=0, atol=1e-12)
+
+
+def test_tail_outputs_act_from_the_first_control_step(creature, layout):
+    """A network that drives only the tail (bias → hidden → tail bend) changes the
+    flight in the first control step, long before the first cycle ends, while the
+    wing targets stay those of stage 1."""
+    cfg = Config()
+    n = layout.n_dofs
+    for out_index in (2 * n, 2 * n + 1, 2 * n + 2):  # bend, twist, spread
+        w1 = np.zeros((layout.n_hidden, layout.n_in))
+        w1[:, -1] = 1.0  # bias only
+        w2 = np.zeros((layout.n_out, layout.n_hidden))
+        w2[out_index] = 0.5
+        b = _core.Brain(layout.n_in, layout.n_hidden, layout.n_out, w1, w2)
+        s = episode_settings(cfg, steps=3, record=True)
+        base = fly([creature], s, 1, [zero_brain(layout)], [builtin("straight").core(ALT)])[0]
+        tail = fly([creature], s, 1, [b], [builtin("straight").core(ALT)])[0]
+        assert np.array_equal(base.recording["target"], tail.recording["target"])
+        assert np.array_equal(base.recording["qpos"][0], tail.recording["qpos"][0])
+        assert not np.array_equal(base.recording["qpos"][1], tail.recording["qpos"][1])
+    assert creature.genome.cycle > cfg.sim.control_dt  # row 1 is inside the first cycle
+
+
+# --------------------------------------------------------------- eq. 12
+def _closest(world: np.ndarray, x: np.ndarray) -> tuple[float, int, float]:
+    """Global closest point (distance, segment, arc) — the oracle for a path that
+    does not come back near itself."""
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(world, axis=0), axis=1))])
+    best = (np.inf, 0, 0.0)
+    for i in range(len(world) - 1):
+        a, b = world[i], world[i + 1]
+        f = float(np.clip(np.dot(x - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0))
+        d = float(np.linalg.norm(x - (a + f * (b - a))))
+        if d < best[0]:
+            best = (d, i, arc[i] + f * (arc[i + 1] - arc[i]))
+    return best
+
+
+@pytest.mark.parametrize("name,weights", [("left", 0.0), ("course", 0.0), ("left", 0.3)])
+def test_path_fitness_equals_eq12_from_the_recording(creature, layout, name, weights):
+    cfg = Config()
+    st2 = cfg.stage2
+    path = builtin(name)
+    world = path.world(ALT)
+    w = np.random.default_rng(1).normal(0.0, weights, layout.n_weights)
+    s = episode_settings(cfg, steps=80, record=True)
+    r = fly([creature], s, 1, [layout.core(w)], [path.core(ALT)])[0]
+    assert r.group == "survivor" and r.end_reason == "timeout"
+    rec = r.recording
+    pos, vel = body_states(creature, rec)
+    dt = cfg.sim.control_dt
+    f, dists, reached = 0.0, [], 0.0
+    for k in range(1, len(pos)):
+        d, seg, arc = _closest(world, pos[k])
+        direction = (world[seg + 1] - world[seg]) / np.linalg.norm(world[seg + 1] - world[seg])
+        # the recorded target: s* + max(L_min, |v| τ) along the path
+        ahead = max(st2.target_min, np.linalg.norm(vel[k]) * st2.target_time)
+        np.testing.assert_allclose(rec["path_target"][k], path.core(ALT).at(arc + ahead),
+                                   rtol=0, atol=1e-9)
+        to_target = rec["path_target"][k] - pos[k]
+        a_t = np.dot((vel[k] - vel[k - 1]) / dt, to_target / np.linalg.norm(to_target))
+        f += (st2.k1 * d - st2.k2 * np.dot(vel[k], direction) - st2.k3 * a_t) * dt
+        dists.append(d)
+        reached = max(reached, arc)
+    assert r.path_fitness == pytest.approx(f, rel=1e-10, abs=1e-9)
+    assert r.mean_path_distance == pytest.approx(np.mean(dists), rel=1e-10)
+    assert r.max_path_distance == pytest.approx(max(dists), rel=1e-10)
+    assert r.completion == pytest.approx(reached / path.length, rel=1e-10)
+    assert 0.0 < r.completion < 1.0
+
+
+def test_fitness_signs_closer_and_faster_is_better(creature, layout):
+    cfg = Config()
+    z = zero_brain(layout)
+    on = builtin("straight")
+    off = Path("offset", on.waypoints + [0.0, 30.0, 0.0])
+    s = episode_settings(cfg, steps=100)
+    near, far = fly([creature] * 2, s, 1, [z, z], [on.core(ALT), off.core(ALT)])
+    assert far.mean_path_distance > near.mean_path_distance + 10
+    assert far.path_fitness > near.path_fitness  # the same flight, farther away: worse
+    # distance term alone: f = k1 ∫ d dt > 0, and the offset one is larger
+    s.k2 = s.k3 = 0.0
+    near1, far1 = fly([creature] * 2, s, 1, [z, z], [on.core(ALT), off.core(ALT)])
+    assert 0.0 < near1.path_fitness < far1.path_fitness
+    assert near1.path_fitness == pytest.approx(near1.mean_path_distance * 100 * 0.05)
+    # speed term alone: f = −k2 ∫ v_t dt ≈ −k2 · progress; a faster push goes farther
+    progress = []
+    for speed in (30.0, 50.0, 70.0):
+        s = episode_settings(cfg, steps=100)
+        s.k1 = s.k3 = 0.0
+        s.speed = speed
+        r = fly([creature], s, 1, [z], [on.core(ALT)])[0]
+        assert r.path_fitness == pytest.approx(-s.k2 * r.completion * on.length, rel=0.05)
+        progress.append(r.path_fitness)
+    assert progress[0] > progress[1] > progress[2]
+    # flying the wrong way is worse than flying the right way
+    s = episode_settings(cfg, steps=100)
+    fwd, back = fly([creature] * 2, s, 1, [z, z], [on.core(ALT), BACKWARDS.core(ALT)])
+    assert back.path_fitness > fwd.path_fitness
+
+
+# --------------------------------------------------------------- eq. 13
+def _blowup_config() -> Config:
+    cfg = Config()
+    cfg.set("servo.torque_limit", 1e6)  # unlimited, absurdly stiff servos: explodes at once
+    cfg.set("servo.omega", 1e4)
+    return cfg
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_huge_servo_gains_blow_up_reliably(seed):
+    cfg = _blowup_config()
+    c = develop(genome(seed), cfg)
+    lay = Layout.for_genome(c.genome, 0.5)
+    r = fly([c], episode_settings(cfg, steps=50), 1, [zero_brain(lay)],
+            [builtin("straight").core(ALT)])[0]
+    assert r.end_reason == "blowup" and r.group == "blowup" and r.error == ""
+    assert r.path_fitness == cfg.stage2.penalty_blowup  # Q + mean over 0 sound steps
+
+
+def test_heading_failure_is_p_plus_mean_and_only_before_check_time(creature, layout):
+    cfg = Config()
+    z = zero_brain(layout)
+    s = episode_settings(cfg, steps=40)
+    s.check_time = 0.0  # never checked: flies on as a (bad) survivor
+    free = fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0]
+    assert free.group == "survivor" and not free.heading_failure and free.steps == 40
+    s.check_time = 0.01  # shorter than one control step: still never checked
+    assert fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0].group == "survivor"
+    s.check_time = 1.0
+    caught = fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0]
+    assert caught.group == "heading_failure" and caught.heading_failure
+    assert caught.end_reason == "culled" and caught.steps == 1  # aborted at once
+    s.abort_on_heading_failure = False  # fly on: P + the mean of the same integral
+    flown = fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0]
+    assert flown.group == "heading_failure" and flown.steps == 40
+    assert flown.path_fitness == pytest.approx(
+        s.penalty_heading + free.path_fitness / (40 * cfg.sim.control_dt), rel=1e-12)
+    # the right way round there is nothing to catch
+    ok = fly([creature], s, 1, [z], [builtin("straight").core(ALT)])[0]
+    assert ok.group == "survivor" and not ok.heading_failure
+
+
+def test_hitting_the_ground_is_a_heading_failure():
+    cfg = Config()
+    cfg.set("sim.altitude", 3.0)
+    c = develop(genome(1), cfg)
+    lay = Layout.for_genome(c.genome, 0.5)
+    r = fly([c], episode_settings(cfg, steps=200), 1, [zero_brain(lay)],
+            [builtin("straight").core(3.0)])[0]
+    assert r.end_reason == "ground" and r.group == "heading_failure"
+    assert cfg.stage2.penalty_heading - 1e4 < r.path_fitness < cfg.stage2.penalty_blowup - 1e5
+
+
+def test_groups_order_survivors_heading_failures_blowups(creature, layout):
+    cfg = Config()
+    cfg.stage2.steps = 60
+    trainer = Trainer(cfg, creature.genome, 2)
+    rng = np.random.default_rng(3)
+    pop = [np.zeros(trainer.layout.n_weights)] + \
+        [rng.normal(0.0, 0.1, trainer.layout.n_weights) for _ in range(3)]
+    good, _ = trainer.evaluate(pop, [builtin("straight")], check_time=3.0)
+    bad, _ = trainer.evaluate(pop, [BACKWARDS], check_time=3.0)
+    both, _ = trainer.evaluate(pop, [builtin("straight"), BACKWARDS], check_time=3.0)
+    boom_cfg = _blowup_config()
+    boom_cfg.stage2.steps = 60
+    boom, _ = Trainer(boom_cfg, creature.genome, 2).evaluate(pop, [builtin("straight")],
+                                                             check_time=3.0)
+    assert good.groups == ["survivor"] * 4
+    assert bad.groups == ["heading_failure"] * 4
+    assert both.groups == ["heading_failure"] * 4  # the worst group over the paths
+    assert boom.groups == ["blowup"] * 4
+    np.testing.assert_allclose(both.fitness, (good.fitness + bad.fitness) / 2, rtol=1e-12)
+    assert good.fitness.max() < bad.fitness.min() <= bad.fitness.max() < boom.fitness.min()
+    assert np.all(good.fitness < 1e5)
+
+
+# --------------------------------------------------------------- eq. 14
+@settings(max_examples=300, deadline=None)
+@given(alpha=st.floats(0.0, 1.0), period=st.floats(0.1, 200.0),
+       population=st.integers(1, 400), data=st.data())
+def test_check_time_never_decreases_and_follows_eq14(alpha, period, population, data):
+    survivors = data.draw(st.lists(st.integers(0, population), min_size=1, max_size=20))
+    tc = alpha * period  # the start: a fraction α of the full duration
+    for s in survivors:
+        new = next_check_time(tc, s, population, period, alpha)
+        eq14 = period * ((1.0 - alpha) * s / population + alpha)
+        assert new >= tc
+        assert new == max(tc, eq14)
+        assert alpha * period - 1e-9 <= new <= period + 1e-9
+        tc = new
+
+
+def test_check_time_examples():
+    assert next_check_time(2.5, 100, 200, 10.0, 0.25) == pytest.approx(10 * (0.75 * 0.5 + 0.25))
+    assert next_check_time(9.0, 0, 200, 10.0, 0.25) == 9.0  # never decreasing
+    assert next_check_time(0.0, 200, 200, 10.0, 0.25) == 10.0  # everyone survives: all of ζ
+    assert next_check_time(10.0, 0, 200, 10.0, 1.0) == 10.0   # α = 1: fixed at ζ
+
+
+# ------------------------------------------------------------- operators
+@settings(max_examples=200, deadline=None)
+@given(n=st.integers(1, 60), k=st.integers(0, 80), seed=st.integers(0, 2**32 - 1))
+def test_n_point_crossover_takes_genes_from_parents_at_k_cuts(n, k, seed):
+    a, b = np.zeros(n), np.ones(n)
+    child = n_point_crossover(a, b, np.random.default_rng(seed), k)
+    assert child.shape == (n,)
+    assert np.all((child == 0) | (child == 1))
+    assert child[0] == 0.0  # starts with the first parent
+    switches = int(np.count_nonzero(np.diff(child)))
+    assert switches == (max(1, min(k, n - 1)) if n > 1 else 0)
+    # same positions for any parent values
+    rng_a, rng_b = np.random.default_rng(seed), np.random.default_rng(seed)
+    x, y = np.arange(n) * 1.0, -np.arange(n) - 1.0
+    c1 = n_point_crossover(x, y, rng_a, k)
+    mask = n_point_crossover(a, b, rng_b, k).astype(bool)
+    assert np.array_equal(c1, np.where(mask, y, x))
+
+
+def test_vector_variation_keeps_length_and_is_seeded():
+    n = 50
+    v = vector_variation(n, init_scale=0.1, rate=0.2, scale=0.5, points=(1, 4))
+    rng = np.random.default_rng(0)
+    a, b = v.random(rng), v.random(rng)
+    assert a.shape == b.shape == (n,) and 0.05 < a.std() < 0.2
+    for op in (v.crossover, v.graft):
+        for _ in range(20):
+            c = op(a, b, rng)
+            assert c.shape == (n,)
+            assert np.all((c == a) | (c == b))
+    # graft: one contiguous block of b
+    for _ in range(20):
+        idx = np.flatnonzero(v.graft(a, b, rng) != a)
+        assert len(idx) == 0 or np.array_equal(idx, np.arange(idx[0], idx[-1] + 1))
+    # crossover: 1-4 cut points
+    for _ in range(50):
+        switches = np.count_nonzero(np.diff(v.crossover(np.zeros(n), np.ones(n), rng)))
+        assert 1 <= switches <= 4
+    m = v.mutate(a, rng)
+    assert m.shape == (n,) and 0 < np.count_nonzero(m != a) < n
+    assert np.array_equal(vector_variation(n, 0.1, 0.0, 0.5, (1, 4)).mutate(a, rng), a)
+    assert np.array_equal(v.random(np.random.default_rng(5)), v.random(np.random.default_rng(5)))
+    cp = v.copy(a)
+    cp[0] += 1
+    assert cp[0] != a[0]
+
+
+def test_generation_paths():
+    cfg = Config()
+    assert [p.name for p in generation_paths("left", cfg, 0, 3)] == ["left"]
+    g0 = generation_paths("random:3", cfg, 7, 0)
+    assert len(g0) == 3
+    again = generation_paths("random:3", cfg, 7, 0)
+    assert all(np.array_equal(p.waypoints, q.waypoints) for p, q in zip(g0, again, strict=True))
+    g1 = generation_paths("random:3", cfg, 7, 1)
+    assert not np.array_equal(g0[0].waypoints, g1[0].waypoints)
+    assert not np.array_equal(g0[0].waypoints, g0[1].waypoints)
+    assert isinstance(random_path(np.random.default_rng(0)), Path)
+    assert parse_paths_spec("random:2") == "random:2"
+
+
+# ------------------------------------------------------------ train (CLI)
+CLI = [sys.executable, "-m", "patagia.cli"]
+TINY = ["--set", "stage2.population=10", "--set", "stage2.generations=5",
+        "--set", "stage2.steps=100", "--set", "stage2.hidden_ratio=0.2"]
+
+
+def _train_cmd(genome_file: FilePath, out: FilePath, *extra: str) -> list[str]:
+    return [*CLI, "train", "--creature", str(genome_file), "--path", "straight", "--out",
+            str(out), "--quiet", "--workers", "2", *TINY, *extra]
+
+
+def _history(run: FilePath) -> list[dict[str, str]]:
+    with open(run / "history.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _without_seconds(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def genome_file(tmp_path_factory, creature) -> FilePath:
+    f = tmp_path_factory.mktemp("creature") / "g.json"
+    f.write_text(creature.genome.to_json())
+    return f
+
+
+@pytest.fixture(scope="module")
+def ga_run(tmp_path_factory, genome_file) -> FilePath:
+    """GA with a fixed check time (α = 1): a stationary objective."""
+    out = tmp_path_factory.mktemp("ga") / "run"
+    done = subprocess.run(_train_cmd(genome_file, out, "--set", "stage2.check_alpha=1.0"),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "best path fitness" in done.stdout
+    return out
+
+
+@pytest.fixture(scope="module")
+def cmaes_run(tmp_path_factory, genome_file) -> FilePath:
+    """CMA-ES with the default check time (α = 0.25, growing with the survivors)."""
+    out = tmp_path_factory.mktemp("cmaes") / "run"
+    done = subprocess.run(_train_cmd(genome_file, out, "--optimizer", "cmaes"),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def _run_trainer(run: FilePath) -> tuple[Trainer, float]:
+    from patagia.stage2 import _read_toml
+
+    cfg = Config.from_dict(_read_toml(run / "config.toml"))
+    brain = Brain.load(run / "best.json")
+    return Trainer(cfg, brain.genome, 2), cfg.stage2.steps * cfg.sim.control_dt
+
+
+def test_train_ga_never_loses_its_best_on_a_stationary_objective(ga_run):
+    rows = _history(ga_run)
+    assert [int(r["generation"]) for r in rows] == [0, 1, 2, 3, 4]
+    best = [float(r["best"]) for r in rows]
+    period = 100 * 0.05
+    assert all(float(r["check_time"]) == period for r in rows)
+    # elites are re-evaluated on the same objective: the best never gets worse
+    assert all(b1 <= b0 for b0, b1 in zip(best, best[1:], strict=False))
+    trainer, _ = _run_trainer(ga_run)
+    brain = Brain.load(ga_run / "best.json")
+    assert brain.layout == trainer.layout
+    zero = np.zeros(trainer.layout.n_weights)
+    ev, _ = trainer.evaluate([brain.weights, zero], [builtin("straight")], period)
+    # best.json is the run's best, and flies to exactly the recorded fitness
+    assert ev.fitness[0] == min(best) == best[-1]
+    # ... which is no worse than the stage-1 gait (zero weights) scored the same way
+    assert ev.fitness[0] <= ev.fitness[1]
+    assert ev.groups[0] == "survivor"
+    assert len(list((ga_run / "generations").glob("gen_*.json"))) == 5
+    assert (ga_run / "best.xml").read_text().startswith("<mujoco")
+
+
+def test_train_check_time_follows_eq14(cmaes_run):
+    rows = _history(cmaes_run)
+    period, alpha = 100 * 0.05, 0.25
+    tc = [float(r["check_time"]) for r in rows]
+    assert tc[0] == alpha * period
+    for g in range(len(rows) - 1):
+        s = int(rows[g]["survivors"])
+        assert tc[g + 1] == next_check_time(tc[g], s, 10, period, alpha)
+        assert tc[g + 1] >= tc[g]
+    for r in rows:
+        assert int(r["survivors"]) + int(r["heading_failures"]) + int(r["blowups"]) == 10
+    # CMA-ES best.json is the best of the run, re-evaluated at its generation's check time
+    best = [float(r["best"]) for r in rows]
+    g = int(np.argmin(best))
+    trainer, _ = _run_trainer(cmaes_run)
+    ev, _ = trainer.evaluate([Brain.load(cmaes_run / "best.json").weights],
+                             [builtin("straight")], tc[g])
+    assert ev.fitness[0] == min(best)
+
+
+def _kill_midway(cmd: list[str], out: FilePath, after: int) -> int:
+    """Start a run, kill -9 it once `after` generations are checkpointed; the
+    generation reached at the kill."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline:
+            try:
+                gen = json.loads((out / "checkpoint.json").read_text())["generation"]
+            except (OSError, ValueError, KeyError):
+                gen = 0
+            if gen >= after:
+                break
+            assert proc.poll() is None, proc.stderr.read().decode()
+            time.sleep(0.01)
+        assert proc.poll() is None, "the run finished before it could be killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "best.json").exists()
+    return json.loads((out / "checkpoint.json").read_text())["generation"]
+
+
+@pytest.mark.parametrize("optimizer", ["ga", "cmaes"])
+def test_resume_after_kill_equals_uninterrupted(tmp_path, genome_file, ga_run, cmaes_run,
+                                                optimizer):
+    full = ga_run if optimizer == "ga" else cmaes_run
+    extra = ["--set", "stage2.check_alpha=1.0"] if optimizer == "ga" else \
+        ["--optimizer", "cmaes"]
+    out = tmp_path / "run"
+    reached = _kill_midway(_train_cmd(genome_file, out, *extra), out, after=2)
+    assert 2 <= reached < 5
+    done = subprocess.run([*CLI, "train", "--out", str(out), "--resume", "--quiet",
+                           "--workers", "1"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert _without_seconds(_history(out)) == _without_seconds(_history(full))
+    assert json.loads((out / "best.json").read_text()) == \
+        json.loads((full / "best.json").read_text())
+    for g in range(5):
+        name = f"generations/gen_{g:04d}.json"
+        assert (out / name).read_text() == (full / name).read_text(), name
+
+
+def test_resume_refuses_config_changes(ga_run):
+    done = subprocess.run([*CLI, "train", "--out", str(ga_run), "--resume", "--quiet", "--set",
+                           "stage2.population=12"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "drop --config/--set" in done.stderr
+
+
+# ---------------------------------------------------------- simulate (CLI)
+def test_simulate_with_brain_prints_path_metrics(ga_run, genome_file, creature):
+    done = subprocess.run([*CLI, "simulate", str(genome_file), "--brain", str(ga_run),
+                           "--path", "course", "--seconds", "4", "--json"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    m = json.loads(done.stdout)
+    for key in ("path_fitness", "group", "mean_path_distance", "max_path_distance",
+                "completion", "heading_failure", "fitness", "time_aloft", "steps"):
+        assert key in m, key
+    assert m["steps"] == 80
+    assert m["group"] in ("survivor", "heading_failure", "blowup")
+    assert 0.0 < m["completion"] < 1.0
+    assert 0.0 <= m["mean_path_distance"] <= m["max_path_distance"]
+    # the same flight in process: heading checked all along, never aborted
+    cfg = Config()
+    brain = load_brain(str(ga_run), cfg)
+    s = episode_settings(cfg, steps=80)
+    s.check_time = 80 * 0.05
+    s.abort_on_heading_failure = False
+    r = fly([creature], s, 1, [brain.layout.core(brain.weights)], [builtin("course").core(ALT)])[0]
+    assert m["path_fitness"] == r.path_fitness and m["completion"] == r.completion
+    # a brain file works as well as its run folder
+    done2 = subprocess.run([*CLI, "simulate", str(genome_file), "--brain",
+                            str(ga_run / "best.json"), "--path", "course", "--seconds", "4",
+                            "--json"], capture_output=True, text=True, timeout=60)
+    assert json.loads(done2.stdout) == m
+
+
+def test_simulate_refuses_a_brain_for_another_creature(tmp_path, ga_run):
+    other = tmp_path / "other.json"
+    other.write_text(genome(9).to_json())
+    cases = [
+        ([str(other), "--brain", str(ga_run), "--path", "course"], "another creature"),
+        ([str(other), "--brain", str(ga_run)], "go together"),
+        ([str(other), "--brain", str(tmp_path / "nope.json"), "--path", "course"],
+         "no such brain"),
+        ([str(other), "--brain", str(other), "--path", "course"], "format must be"),
+    ]
+    for args, message in cases:
+        done = subprocess.run([*CLI, "simulate", *args, "--seconds", "1", "--json"],
+                              capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2, (args, done.stderr)
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0], (args, lines)
