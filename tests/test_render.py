@@ -1,0 +1,312 @@
+"""`patagia render`: the OpenGL backend choice, the render model's films and
+tail, frames (size, content, motion), the path/target overlay, force arrows,
+and the mp4 / gif / png files the command writes."""
+
+from __future__ import annotations
+
+import math
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+from patagia import _core, render
+from patagia.cli import main
+from patagia.config import Config
+from patagia.develop import develop
+from patagia.episode import aero_params
+from patagia.genome import Genome
+
+W, H = 160, 120
+
+
+def _genome() -> Genome:
+    """A symmetric bat-like creature: an arm, then three fingers fanning from
+    the wrist (lpercent 0) with broad films between them, and a tail."""
+    d = math.pi / 180
+    segs = []
+    for length, lpercent, psi, th, ps in ((0.6, 1, 70, [0.5, -0.5], [0.0, 0.0]),
+                                          (0.8, 1, 30, [0.15, -0.15], [0.1, -0.1]),
+                                          (0.75, 0, 30, [0.1, -0.1], [0.1, -0.1]),
+                                          (0.6, 0, 30, [0.1, -0.1], [0.0, 0.0])):
+        segs.append({"length": length, "lpercent": lpercent, "psi": psi * d, "theta": 0.0,
+                     "psi_controller": ps, "theta_controller": th})
+    return Genome.from_dict({
+        "format": "patagia.genome", "version": 1, "body": {"radius": 0.12, "length": 0.9},
+        "wing_root": {"connections": "mirror"}, "cycle": 0.5, "control_points": 2,
+        "tail": {"radius": 0.5, "bend": 0.1, "spread": 100 * d}, "segments": segs})
+
+
+@pytest.fixture(scope="module")
+def cfg() -> Config:
+    return Config()
+
+
+@pytest.fixture(scope="module")
+def creature(cfg):
+    return develop(_genome(), cfg)
+
+
+@pytest.fixture(scope="module")
+def genome_file(tmp_path_factory):
+    f = tmp_path_factory.mktemp("genome") / "g.json"
+    f.write_text(_genome().to_json())
+    return f
+
+
+@pytest.fixture(scope="module")
+def flight(creature, cfg):
+    return render.fly_for_render(creature, cfg, steps=40)  # 2 s
+
+
+@pytest.fixture(scope="module")
+def fr(creature):
+    r = render.FlightRenderer(creature, W, H)
+    yield r
+    r.close()
+
+
+def _chase(fr, flight, t: float) -> render.View:
+    return render.chase_views(flight, np.array([t]), distance=2.6 * fr.radius)[0]
+
+
+def _hidden_creature(fr, base=None):
+    """A copy of the renderer's option (or `base`) that hides every creature geom."""
+    import mujoco
+
+    opt = mujoco.MjvOption()
+    opt.geomgroup[:] = (base or fr.option).geomgroup
+    for g in (0, 1, render.FILM_GROUP, render.TAIL_GROUP):
+        opt.geomgroup[g] = 0
+    return opt
+
+
+def _mask(fr, img: np.ndarray, qpos, view) -> np.ndarray:
+    """Pixels where the creature is: the frame against the same frame without it."""
+    keep = fr.option
+    fr.option = _hidden_creature(fr)
+    try:
+        empty = fr.frame(qpos, view)
+    finally:
+        fr.option = keep
+    return np.abs(img.astype(int) - empty.astype(int)).max(axis=2) > 25
+
+
+# ------------------------------------------------------------------ backend
+def test_gl_backend_is_egl_or_osmesa_and_exported():
+    name = render.choose_gl_backend()
+    assert name in ("egl", "osmesa")
+    import os
+
+    assert os.environ["MUJOCO_GL"] == name
+
+
+def test_no_backend_names_the_debian_packages_and_exits_2(monkeypatch, genome_file, tmp_path,
+                                                          capsys):
+    monkeypatch.setattr(render, "_backend", None)
+    monkeypatch.setattr(render, "_probe", lambda name: (False, "cannot open display"))
+    monkeypatch.setattr(render.ctypes.util, "find_library", lambda name: None)
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    assert main(["render", str(genome_file), "-o", str(tmp_path / "v.mp4")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "libegl1" in err[0] and "libosmesa6" in err[0]
+    assert not (tmp_path / "v.mp4").exists()
+
+
+# ------------------------------------------------------------- render model
+def test_tail_fan_matches_the_core_tail_patches(creature):
+    """Each half of the drawn fan has the centroid and normal of the C++ patch."""
+    tail = creature.genome.tail
+    for bend, twist, spread in ((tail.bend, 0.0, tail.spread), (-0.4, 0.3, 2.0),
+                                (0.5, -0.5, 0.6)):
+        tris = render.tail_fan(creature, bend=bend, twist=twist, spread=spread, slices=400)
+        core = creature.core.tail_patches(bend, twist, spread)
+        area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
+                                    axis=1)
+        cent = tris.mean(axis=1)
+        side = np.cross(core["normal"][0], np.array([-math.cos(bend), 0, -math.sin(bend)]))
+        for k, sign in enumerate((-1, 1)):
+            half = np.sign((cent - creature.tail_vertex) @ side) == sign
+            c = (area[half, None] * cent[half]).sum(axis=0) / area[half].sum()
+            np.testing.assert_allclose(c, core["center"][k], atol=1e-4 * tail.radius)
+            np.testing.assert_allclose(area[half].sum(), core["area"][k], rtol=1e-4)
+        n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        n /= np.linalg.norm(n, axis=1)[:, None]
+        np.testing.assert_allclose(n, np.broadcast_to(core["normal"][0], n.shape), atol=1e-12)
+
+
+def test_film_meshes_lie_on_the_films_in_their_child_frames(fr, creature):
+    """The render model's film prisms, placed by MuJoCo, straddle each film."""
+    import mujoco
+
+    m = fr.model
+    assert len(creature.films) > 0
+    for k, film in enumerate(creature.films):
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"film{k}")
+        assert m.geom_bodyid[g] == film.body and m.geom_group[g] == render.FILM_GROUP
+        mesh = m.geom_dataid[g]
+        vert = m.mesh_vert[m.mesh_vertadr[mesh]:m.mesh_vertadr[mesh] + m.mesh_vertnum[mesh]]
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+        placed = vert @ rot.reshape(3, 3).T + m.geom_pos[g]
+        expected = render._prism(np.asarray(film.vertices), render.FILM_THICKNESS)
+        d = np.linalg.norm(placed[:, None, :] - expected[None, :, :], axis=2)
+        assert d.min(axis=1).max() < 1e-6 and d.min(axis=0).max() < 1e-6
+
+
+# ------------------------------------------------------------------- frames
+def test_frames_have_the_requested_size_and_show_a_large_creature(fr, flight):
+    q, v = render.interpolate(flight, 0.5)
+    view = _chase(fr, flight, 0.5)
+    img = fr.frame(q, view, qvel=v)
+    assert img.shape == (H, W, 3) and img.dtype == np.uint8
+    assert img.std() > 10  # not blank: sky, ground and creature
+    mask = _mask(fr, img, q, view)
+    rows, cols = np.nonzero(mask)
+    # clearly visible, not a speck: the wings span much of the picture
+    assert 0.012 < mask.mean() < 0.8
+    assert cols.max() - cols.min() > 0.4 * W and rows.max() - rows.min() > 0.1 * H
+    assert abs(cols.mean() - W / 2) < W / 4 and abs(rows.mean() - H / 2) < H / 4
+
+
+def test_the_creature_moves_across_a_fixed_camera_and_flaps(fr, flight):
+    q0, _ = render.interpolate(flight, 0.0)
+    q1, _ = render.interpolate(flight, 0.1)
+    side = render.View(lookat=q0[:3] + np.array([2.5, 0, 0]), azimuth=90.0, elevation=0.0,
+                       distance=6 * fr.radius)
+    m0 = _mask(fr, fr.frame(q0, side), q0, side)
+    m1 = _mask(fr, fr.frame(q1, side), q1, side)
+    assert m0.any() and m1.any()
+    # seen from the right, +x (forward) is to the right of the picture
+    assert np.nonzero(m1)[1].mean() - np.nonzero(m0)[1].mean() > 10
+    # chase camera: the creature stays in view, its silhouette changes as it flaps
+    ta, tb = 1.0, 1.0 + _genome().cycle / 2
+    qa, _ = render.interpolate(flight, ta)
+    qb, _ = render.interpolate(flight, tb)
+    va, vb = _chase(fr, flight, ta), _chase(fr, flight, tb)
+    ma, mb = _mask(fr, fr.frame(qa, va), qa, va), _mask(fr, fr.frame(qb, vb), qb, vb)
+    assert ma.mean() > 0.01 and mb.mean() > 0.01
+    assert (ma & mb).sum() / (ma | mb).sum() < 0.9
+
+
+def test_films_and_tail_are_drawn(creature, flight):
+    q, v = render.interpolate(flight, 0.5)
+    frames = {}
+    for films, tail in ((True, True), (False, True), (True, False)):
+        with render.FlightRenderer(creature, W, H, films=films, tail=tail) as r:
+            chase = _chase(r, flight, 0.5)
+            above = render.View(chase.lookat, chase.azimuth, -45.0, chase.distance)
+            frames[films, tail] = r.frame(q, above).astype(int)
+    full = frames[True, True]
+    assert (np.abs(full - frames[False, True]).max(axis=2) > 25).mean() > 0.01
+    assert (np.abs(full - frames[True, False]).max(axis=2) > 25).mean() > 0.002
+    orange = (full[..., 0] > full[..., 2] + 60) & (full[..., 0] > 120)
+    assert orange.mean() > 0.01  # the films' colour is on screen
+
+
+def test_overlay_draws_a_path_polyline_and_a_target_marker(fr, flight):
+    q, _ = render.interpolate(flight, 0.5)
+    view = _chase(fr, flight, 0.5)
+    ahead = q[:3] + np.array([0.0, 0.0, 0.0])
+    path = ahead + np.array([[2.0 * k, 1.0 * math.sin(k), -0.2 * k] for k in range(12)])
+    target = q[:3] + np.array([3.0, 0.0, 0.0])
+    plain = fr.frame(q, view).astype(int)
+    drawn = fr.frame(q, view, overlay=render.Overlay(path=path, target=target)).astype(int)
+    changed = np.abs(drawn - plain).max(axis=2) > 25
+    assert changed.mean() > 0.005
+    red = (drawn[..., 0] > 150) & (drawn[..., 1] < 80) & (drawn[..., 2] < 80)
+    assert red.sum() > 5
+    blue = (drawn[..., 2] > 150) & (drawn[..., 0] < 100)
+    assert (blue & changed).sum() > 5
+
+
+def test_patch_forces_add_up_to_the_core_aero_wrench(fr, creature, flight, cfg):
+    """Per-patch forces drawn as arrows sum to _core.aero_wrench (fuselage drag off)."""
+    aero = aero_params(cfg, True)
+    aero.body_cd = 0.0
+    tail = creature.genome.tail
+    for t in (0.3, 1.2):
+        q, v = render.interpolate(flight, t)
+        fr.pose(q, v)
+        total = sum(f for _, f in fr.patch_forces(aero))
+        wrench = _core.aero_wrench(creature.core, np.ascontiguousarray(q),
+                                   np.ascontiguousarray(v), aero, tail.bend, 0.0, tail.spread)
+        np.testing.assert_allclose(total, wrench[:, :3].sum(axis=0),
+                                   atol=1e-9 * max(1.0, np.abs(total).max()))
+        assert np.linalg.norm(total) > 1.0
+    q, v = render.interpolate(flight, 0.5)
+    view = _chase(fr, flight, 0.5)
+    fr.pose(q, v)
+    arrows = [(p, p + f * 0.05) for p, f in fr.patch_forces(aero_params(cfg, True))]
+    with_arrows = fr.frame(q, view, qvel=v, forces=arrows).astype(int)
+    plain = fr.frame(q, view, qvel=v).astype(int)
+    assert (np.abs(with_arrows - plain).max(axis=2) > 25).mean() > 0.002
+
+
+def test_interpolation_hits_recorded_rows_and_keeps_unit_quaternions(flight):
+    for k in (0, 7, len(flight.time) - 1):
+        q, v = render.interpolate(flight, float(flight.time[k]))
+        np.testing.assert_allclose(q, flight.qpos[k], atol=1e-12)
+        np.testing.assert_allclose(v, flight.qvel[k], atol=1e-12)
+    q, _ = render.interpolate(flight, 0.5 * (flight.time[3] + flight.time[4]))
+    assert abs(np.linalg.norm(q[3:7]) - 1) < 1e-12
+    np.testing.assert_allclose(q[:3], 0.5 * (flight.qpos[3, :3] + flight.qpos[4, :3]))
+
+
+def test_strip_lays_poses_out_along_the_picture(fr, flight):
+    qpos, view, shown = render.strip_layout(flight, 10, fr.radius)
+    assert len(qpos) == 5 and np.all(np.diff(shown[:, :2] @ [1.0, 0.0]) > 0)
+    view = fr.fit_view(qpos, view)
+    img = fr.strip(qpos, view)
+    keep = fr.strip_option
+    fr.strip_option = _hidden_creature(fr, keep)
+    try:
+        sky = fr.strip(qpos, view)  # the same view without the creature
+    finally:
+        fr.strip_option = keep
+    mask = np.abs(img.astype(int) - sky.astype(int)).max(axis=2) > 25
+    cols = np.nonzero(mask.any(axis=0))[0]
+    assert cols.max() - cols.min() > 0.7 * W  # poses side by side across the picture
+    assert mask.mean() > 0.015
+    for k in range(5):  # every fifth of the strip holds some creature
+        assert mask[:, k * W // 5:(k + 1) * W // 5].any()
+
+
+# ---------------------------------------------------------------------- CLI
+def test_render_writes_mp4_gif_strip_and_frame_png(genome_file, tmp_path):
+    g = str(genome_file)
+    mp4, gif = tmp_path / "f.mp4", tmp_path / "f.gif"
+    assert main(["render", g, "--seconds", "0.5", "--width", "96", "--height", "64",
+                 "-o", str(mp4)]) == 0
+    frames = imageio.mimread(mp4, memtest=False)
+    assert len(frames) == 16 and frames[0].shape == (64, 96, 3)
+    assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).max() > 25
+    assert main(["render", g, "--seconds", "0.3", "--fps", "10", "--width", "80",
+                 "--height", "60", "--forces", "-o", str(gif)]) == 0
+    frames = imageio.mimread(gif)
+    assert len(frames) == 4 and frames[0].shape[:2] == (60, 80)
+    strip = tmp_path / "s.png"
+    assert main(["render", g, "--seconds", "3", "--strip", "--width", "320", "--height", "120",
+                 "-o", str(strip)]) == 0
+    img = imageio.imread(strip)
+    assert img.shape[:2] == (120, 320) and img.std() > 5
+    still = tmp_path / "f.png"
+    assert main(["render", g, "--seconds", "1", "--frame", "0.5", "--width", "100",
+                 "--height", "80", "-o", str(still)]) == 0
+    assert imageio.imread(still).shape[:2] == (80, 100)
+    assert not list(tmp_path.glob("*.tmp*"))
+
+
+@pytest.mark.parametrize("extra, out", [
+    ([], "v.avi"),
+    (["--strip"], "v.mp4"),
+    (["--frame", "1"], "v.gif"),
+    (["--width", "101", "--height", "80"], "v.mp4"),
+    (["--seconds", "-1"], "v.mp4"),
+    (["--fps", "0"], "v.mp4"),
+])
+def test_bad_render_arguments_exit_2_with_one_line(genome_file, tmp_path, capsys, extra, out):
+    assert main(["render", str(genome_file), *extra, "-o", str(tmp_path / out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("patagia: ")
+    assert not list(tmp_path.iterdir())
