@@ -613,3 +613,35 @@ def test_simulate_refuses_a_brain_for_another_creature(tmp_path, ga_run):
         assert done.returncode == 2, (args, done.stderr)
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and message in lines[0], (args, lines)
+
+
+def test_random_paths_training_is_the_same_at_any_worker_count(tmp_path, creature):
+    from patagia.stage2 import train
+
+    def run(workers: int, out: str) -> tuple[list[dict[str, str]], dict]:
+        cfg = Config()
+        for key, value in (("population", 6), ("generations", 2), ("steps", 60),
+                           ("hidden_ratio", 0.2)):
+            cfg.set(f"stage2.{key}", value)
+        summary = train(cfg, creature.genome, "random:2", str(tmp_path / out), seed=4,
+                        workers=workers, progress=False)
+        assert summary["generations"] == 2
+        return _history(tmp_path / out), json.loads((tmp_path / out / "best.json").read_text())
+
+    h1, b1 = run(1, "one")
+    h2, b2 = run(2, "two")
+    assert _without_seconds(h1) == _without_seconds(h2)
+    assert b1 == b2
+
+
+def test_train_refuses_an_existing_run_folder_unless_overwrite(genome_file, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    cmd = _train_cmd(genome_file, out, "--set", "stage2.generations=1")
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "--overwrite" in done.stderr
+    done = subprocess.run([*cmd, "--overwrite"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert (out / "notes.txt").read_text() == "mine"  # only a run's own files are removed
+    assert len(_history(out)) == 1
