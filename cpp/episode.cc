@@ -161,6 +161,12 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
   EndReason end = EndReason::kTimeout;
   bool heading_failure = false;
   int step = 0;
+  auto sample_cycle = [&]() {
+    if (!brain) return;  // stage 1: s = p = 0 and the genome's D throughout
+    for (int i = 0; i < 2 * nu; ++i) bs.held[i] = bs.out[i];
+    bs.cycle = std::clamp(c.cycle + bs.out[2 * nu + 3] * 0.5 * (s.cycle_max - s.cycle_min),
+                          s.cycle_min, s.cycle_max);
+  };
   while (step < s.steps && end == EndReason::kTimeout) {
     if (brain) {
       // network inputs from the state at the start of this control step
@@ -189,14 +195,12 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
           s.tail_spread_min, s.tail_spread_max);
     }
     for (int k = 0; k < s.substeps; ++k) {
-      // a new controller cycle: sample scaling, phase and duration, hold them
+      // a controller cycle starts (the first at t = 0): sample scaling, phase
+      // and duration from the network's latest outputs and hold them
+      if (step == 0 && k == 0) sample_cycle();
       while (time >= cycle_start + bs.cycle) {
         cycle_start += bs.cycle;
-        if (brain) {
-          for (int i = 0; i < 2 * nu; ++i) bs.held[i] = bs.out[i];
-          bs.cycle = std::clamp(c.cycle + bs.out[2 * nu + 3] * 0.5 * (s.cycle_max - s.cycle_min),
-                                s.cycle_min, s.cycle_max);
-        }
+        sample_cycle();
       }
       mj_step1(m, d);
       const double tau_cycle = time - cycle_start;

@@ -145,12 +145,11 @@ def test_scaling_phase_and_duration_are_sampled_per_cycle(creature, warped_fligh
     nu = len(creature.joint_names)
     d_out = rec["outputs"][1:, 2 * nu + 3]
     assert np.ptp(d_out) > 0.01 and np.abs(rec["outputs"][1:, :2 * nu]).max() > 0.1
-    expected = _cycle_targets(creature, s, rec["outputs"], len(rec["time"]), False)
-    np.testing.assert_allclose(rec["target"], expected, rtol=0, atol=1e-12)
+    # a schedule that skipped the network in the first cycle would differ
+    skipped = _cycle_targets(creature, s, rec["outputs"], len(rec["time"]), False)
+    assert np.abs(rec["target"] - skipped).max() > 1e-3
 
 
-@pytest.mark.xfail(strict=True, reason="cpp/episode.cc: the first cycle (t = 0) holds s = p = 0 "
-                   "and the genome's D instead of sampling the network's output at t = 0")
 def test_first_cycle_samples_the_network_too(creature, warped_flight):
     s, r = warped_flight
     rec = r.recording
