@@ -159,7 +159,7 @@ class Stage2Config:
     mutation_scale: float = field(default=0.1, metadata=_rng(0.0, 100.0))
     target_time: float = field(default=1.0, metadata=_rng(0.0, 100.0))  # τ, s
     target_min: float = field(default=5.0, metadata=_rng(0.0, 1e4))     # L_min, m
-    lookahead: int = field(default=3, metadata=_rng(0, 1000))
+    lookahead: int = field(default=3, metadata=_rng(1, 1000))  # segments searched ahead
     position_scale: float = 0.02  # network input scales
     velocity_scale: float = 0.02
     gyro_scale: float = 1.0

@@ -26,6 +26,7 @@ from .paths import Path, PathError, random_path, resolve
 from .rundir import RunDir, RunDirError, write_atomic
 
 STAGE = "stage2"
+DIAGONAL_CMA_ABOVE = 500  # weights: above this CMA-ES adapts only a diagonal covariance
 HISTORY_COLUMNS = ["generation", "best", "mean", "median", "survivors", "heading_failures",
                    "blowups", "check_time", "best_completion", "best_mean_distance", "seconds"]
 
@@ -90,10 +91,12 @@ _GROUP_RANK = {"survivor": 0, "heading_failure": 1, "blowup": 2}
 class Trainer:
     """Flies weight vectors on paths with one developed creature."""
 
-    def __init__(self, cfg: Config, genome: Genome, workers: int) -> None:
+    def __init__(self, cfg: Config, genome: Genome, workers: int, evaluator=None) -> None:
         from .develop import develop
 
         self.cfg, self.genome, self.workers = cfg, genome, workers
+        # optional stand-in for the local threads (ray_backend.RayPathEvaluator)
+        self.evaluator = evaluator
         self.layout = Layout.for_genome(genome, cfg.stage2.hidden_ratio)
         self.creature = develop(genome, cfg)
 
@@ -105,6 +108,8 @@ class Trainer:
                  steps: int | None = None, record: bool = False) -> tuple[Evaluation, list]:
         from .episode import episode_settings, fly
 
+        if self.evaluator is not None and not record:
+            return self.evaluator.evaluate(weights, paths, check_time, steps), []
         settings = episode_settings(self.cfg, steps=steps or self.cfg.stage2.steps,
                                     record=record)
         settings.check_time = check_time
@@ -149,7 +154,8 @@ def parse_paths_spec(spec: str) -> str:
 # ------------------------------------------------------------------ driver
 def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
           workers: int = 1, resume: bool = False, overwrite: bool = False,
-          progress: bool = True, path_file: Path | None = None) -> dict[str, Any]:
+          progress: bool = True, path_file: Path | None = None,
+          ray: str | None = None) -> dict[str, Any]:
     """Run (or resume) stage 2 into run folder `out`; returns a summary."""
     st = cfg.stage2
     if not resume and not paths_spec.startswith("random:"):
@@ -164,15 +170,25 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
         meta = json.loads((run.path / "train.json").read_text())
         genome = Genome.from_dict(meta["genome"], cfg.genome)
         paths_spec, seed = meta["paths"], meta["seed"]
+        if "path" in meta:  # the training path as it was when the run started
+            path_file = Path(meta["path"]["name"], np.array(meta["path"]["waypoints"]))
     else:
         run = RunDir.create(out, STAGE, seed, overwrite=overwrite)
         cfg.save(run.path / "config.toml")
-        write_atomic(run.path / "train.json", json.dumps(
-            {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
-             "optimizer": st.optimizer}, indent=1) + "\n")
+        meta = {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
+                "optimizer": st.optimizer}
+        if not paths_spec.startswith("random:"):
+            path_file = path_file or resolve(paths_spec, st.path_glide_ratio)
+            meta["path"] = path_file.to_dict()
+        write_atomic(run.path / "train.json", json.dumps(meta, indent=1) + "\n")
         state = None
 
-    trainer = Trainer(cfg, genome, workers)
+    evaluator = None
+    if ray:  # Ray address: fly on the cluster, `workers` threads per task
+        from .ray_backend import RayPathEvaluator
+
+        evaluator = RayPathEvaluator(cfg, genome, ray, threads=workers)
+    trainer = Trainer(cfg, genome, workers, evaluator)
     layout = trainer.layout
     n = layout.n_weights
     period = st.steps * cfg.sim.control_dt
@@ -211,7 +227,8 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
             t0 = time.time()
             if es is not None:
                 population = [np.asarray(x, dtype=np.float64) for x in es.ask()]
-            paths = generation_paths(paths_spec, cfg, seed, generation)
+            paths = [path_file] if path_file is not None else \
+                generation_paths(paths_spec, cfg, seed, generation)
             ev, _ = trainer.evaluate(population, paths, check_time)
             survivors = ev.groups.count("survivor")
             i_best = int(np.argmin(ev.fitness))
@@ -263,7 +280,10 @@ def _cmaes(n: int, st, seed: int):
     except ImportError:
         raise RunDirError("CMA-ES needs the cma package: pip install 'patagia[cmaes]'") from None
     opts = {"popsize": st.population, "seed": seed + 1, "verbose": -9, "verb_log": 0,
-            "verb_disp": 0}
+            "verb_disp": 0,
+            # a full covariance of thousands of weights costs GBs and seconds per
+            # generation; the diagonal (separable) variant scales linearly
+            "CMA_diagonal": n > DIAGONAL_CMA_ABOVE}
     return cma.CMAEvolutionStrategy(np.zeros(n), st.cmaes_sigma, opts)
 
 
@@ -344,7 +364,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         genome = load_creature_genome(args.creature, cfg)
         spec = parse_paths_spec(args.paths) if args.paths else args.path
     summary = train(cfg, genome, spec, args.out, seed=args.seed, workers=args.workers,
-                    resume=args.resume, overwrite=args.overwrite, progress=not args.quiet)
+                    resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
+                    ray=args.ray)
     print(f"best path fitness {summary['best_fitness']:.6g} after {summary['generations']} "
           f"generations -> {args.out}/best.json")
     return 0
@@ -359,6 +380,8 @@ def register_cli(sub, common) -> None:
     tr.add_argument("--optimizer", choices=["ga", "cmaes"])
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--workers", type=int, default=2)
+    tr.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
+                    "('auto': the one started here; --workers threads per task)")
     tr.add_argument("--out", required=True, help="run folder")
     g = tr.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true")
