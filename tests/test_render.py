@@ -310,3 +310,94 @@ def test_bad_render_arguments_exit_2_with_one_line(genome_file, tmp_path, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("patagia: ")
     assert not list(tmp_path.iterdir())
+
+
+# ------------------------------------------------------------------ stage 2
+@pytest.fixture(scope="module")
+def brain_file(tmp_path_factory, cfg):
+    from patagia.brain import Brain, Layout
+
+    genome = _genome()
+    layout = Layout.for_genome(genome, cfg.stage2.hidden_ratio)
+    w = np.random.default_rng(0).normal(0.0, 0.5, layout.n_weights)
+    f = tmp_path_factory.mktemp("brain") / "brain.json"
+    Brain(genome=genome, layout=layout, weights=w).save(f)
+    return f
+
+
+def test_a_triangle_geom_covers_exactly_its_triangle(fr):
+    """add_triangle's sheared frame puts MuJoCo's triangle on the given vertices."""
+    fr.pose(np.r_[0, 0, 50.0, 1, 0, 0, 0, np.zeros(fr.model.nq - 7)])
+    top = render.View(lookat=np.array([0.0, 0.0, 0.0]), azimuth=90.0, elevation=-90.0,
+                      distance=10.0)
+    v = np.array([[-2.0, -1.5, 0.01], [2.5, -1.0, 0.01], [0.5, 2.0, 0.01]])
+    fr.renderer.update_scene(fr.data, camera=fr._camera(top), scene_option=fr.option)
+    render.add_triangle(fr.renderer.scene, v[0], v[1], v[2], (1.0, 0.0, 1.0, 1.0))
+    img = fr.renderer.render().astype(int)
+    magenta = (img[..., 0] > 120) & (img[..., 2] > 120) & (img[..., 1] < 80)
+    # project the vertices: from straight above with azimuth 90, +x is right, +y is up
+    scale = H / (2 * 10.0 * math.tan(math.radians(fr.model.vis.global_.fovy) / 2))
+    px = np.column_stack([W / 2 + v[:, 0] * scale, H / 2 - v[:, 1] * scale])
+    yy, xx = np.mgrid[0:H, 0:W] + 0.5
+    inside = np.ones((H, W), bool)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        edge = px[b] - px[a]
+        third = px[3 - a - b] - px[a]
+        side = np.sign(edge[0] * third[1] - edge[1] * third[0])
+        inside &= side * (edge[0] * (yy - px[a][1]) - edge[1] * (xx - px[a][0])) > 0
+    assert magenta.sum() > 0.05 * W * H
+    assert (magenta ^ inside).sum() < 0.08 * inside.sum()
+
+
+def test_the_moving_tail_drawn_at_rest_matches_the_tail_mesh(creature, flight):
+    q, _ = render.interpolate(flight, 0.2)
+    imgs = {}
+    for moving, tail in ((False, True), (True, True), (False, False)):
+        with render.FlightRenderer(creature, W, H, tail=tail, moving_tail=moving) as r:
+            chase = _chase(r, flight, 0.2)
+            above = render.View(chase.lookat, chase.azimuth, -45.0, chase.distance)
+            imgs[moving, tail] = r.frame(q, above).astype(int)
+    tail_px = np.abs(imgs[False, True] - imgs[False, False]).max(axis=2) > 25
+    moved = np.abs(imgs[True, True] - imgs[False, True]).max(axis=2) > 25
+    assert tail_px.mean() > 0.005
+    assert moved.sum() < 0.25 * tail_px.sum()
+
+
+def test_tail_poses_follow_the_brain_outputs_within_the_genome_ranges(creature, cfg):
+    from patagia.episode import episode_settings
+
+    s = episode_settings(cfg)
+    nu = creature.model.nu
+    out = np.zeros((3, 2 * nu + 4))
+    out[1, 2 * nu:2 * nu + 3] = [1.0, 1.0, 1.0]
+    out[2, 2 * nu:2 * nu + 3] = [-1.0, -0.5, -1.0]
+    poses = render.tail_poses(creature, s, out)
+    tail = creature.genome.tail
+    np.testing.assert_allclose(poses[0], [tail.bend, 0.0, tail.spread])
+    np.testing.assert_allclose(poses[1], [s.tail_bend_max, s.tail_twist_max,
+                                          min(tail.spread + 0.5 * (s.tail_spread_max
+                                                                   - s.tail_spread_min),
+                                              s.tail_spread_max)])
+    assert poses[2, 0] == pytest.approx(max(tail.bend - s.tail_bend_max, s.tail_bend_min))
+    assert poses[2, 1] == pytest.approx(-0.5 * s.tail_twist_max)
+
+
+def test_render_with_a_brain_draws_its_path_and_target(genome_file, brain_file, tmp_path):
+    png = tmp_path / "b.png"
+    assert main(["render", str(genome_file), "--brain", str(brain_file), "--path", "straight",
+                 "--seconds", "1.5", "--frame", "1.0", "--width", "320", "--height", "240",
+                 "-o", str(png)]) == 0
+    img = imageio.imread(png).astype(int)
+    blue = (img[..., 2] > 150) & (img[..., 0] < 100) & (img[..., 1] < 150)
+    red = (img[..., 0] > 150) & (img[..., 1] < 80) & (img[..., 2] < 80)
+    assert blue.sum() > 20 and red.sum() > 3
+    mp4 = tmp_path / "b.mp4"
+    assert main(["render", str(genome_file), "--brain", str(brain_file), "--path", "left",
+                 "--seconds", "0.4", "--width", "96", "--height", "64", "-o", str(mp4)]) == 0
+    assert len(imageio.mimread(mp4, memtest=False)) == 13
+
+
+def test_render_brain_without_path_exits_2(genome_file, brain_file, tmp_path, capsys):
+    assert main(["render", str(genome_file), "--brain", str(brain_file),
+                 "-o", str(tmp_path / "x.png")]) == 2
+    assert "--path" in capsys.readouterr().err

@@ -292,14 +292,44 @@ def add_arrow(scene: Any, start: np.ndarray, end: np.ndarray, radius: float,
                              np.asarray(end, dtype=np.float64))
 
 
-def draw_overlay(scene: Any, overlay: Overlay | None, marker_radius: float) -> None:
-    """Draw a path polyline and a target marker (the brain/path overlay)."""
+def add_triangle(scene: Any, v0: np.ndarray, v1: np.ndarray, v2: np.ndarray,
+                 rgba: tuple[float, ...]) -> None:
+    """One world-frame triangle. MuJoCo's triangle geom spans (0,0,0),
+    (size0,0,0), (0,size1,0) of its frame, so a sheared frame maps it onto any
+    triangle; it is drawn from both sides."""
+    import mujoco
+
+    a, b = np.asarray(v1, float) - v0, np.asarray(v2, float) - v0
+    n = np.cross(a, b)
+    la, nn = float(np.linalg.norm(a)), float(np.linalg.norm(n))
+    if la < 1e-12 or nn < 1e-12:
+        return
+    e1, e3 = a / la, n / nn
+    e2 = np.cross(e3, e1)
+    b1, b2 = float(b @ e1), float(b @ e2)  # b2 = |a x b| / |a| > 0
+    mat = np.column_stack([e1, (b1 / b2) * e1 + e2, e3])
+    g = _add_geom(scene)
+    if g is not None:
+        mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_TRIANGLE, np.array([la, b2, 0.0]),
+                            np.asarray(v0, dtype=np.float64), mat.ravel(),
+                            np.asarray(rgba, dtype=np.float32))
+
+
+def draw_overlay(scene: Any, overlay: Overlay | None, marker_radius: float,
+                 origin: np.ndarray | None = None) -> None:
+    """Draw a path polyline and a target marker (the brain/path overlay); with
+    `origin` (the creature) also a line to the target, and a marker that grows
+    with its distance so a target tens of metres ahead stays visible."""
     if overlay is None:
         return
     if overlay.path is not None and len(overlay.path) > 1:
         add_polyline(scene, overlay.path, PATH_RGBA, width=4.0)
     if overlay.target is not None:
-        add_marker(scene, overlay.target, marker_radius, TARGET_RGBA)
+        radius = marker_radius
+        if origin is not None:
+            radius = max(radius, 0.02 * float(np.linalg.norm(overlay.target - origin)))
+            add_polyline(scene, np.array([origin, overlay.target]), TARGET_RGBA, width=1.5)
+        add_marker(scene, overlay.target, radius, TARGET_RGBA)
 
 
 # ---------------------------------------------------------------- renderer
@@ -307,7 +337,9 @@ class FlightRenderer:
     """Draws recorded poses of one creature (qpos of its own model)."""
 
     def __init__(self, creature: Creature, width: int, height: int,
-                 films: bool = True, tail: bool = True) -> None:
+                 films: bool = True, tail: bool = True, moving_tail: bool = False) -> None:
+        """`moving_tail`: the tail's pose changes in flight (a brain drives it),
+        so it is drawn each frame from a TailPose instead of the neutral mesh."""
         choose_gl_backend()
         import mujoco
 
@@ -320,7 +352,8 @@ class FlightRenderer:
         self.renderer = mujoco.Renderer(self.model, height, width, max_geom=20000)
         self.option = mujoco.MjvOption()
         self.option.geomgroup[FILM_GROUP] = int(films)
-        self.option.geomgroup[TAIL_GROUP] = int(tail)
+        self.option.geomgroup[TAIL_GROUP] = int(tail and not moving_tail)
+        self.draw_tail = tail and moving_tail
         self.strip_option = mujoco.MjvOption()
         self.strip_option.geomgroup[:] = self.option.geomgroup
         self.strip_option.geomgroup[GROUND_GROUP] = 0
@@ -357,9 +390,24 @@ class FlightRenderer:
         cam.azimuth, cam.elevation, cam.distance = view.azimuth, view.elevation, view.distance
         return cam
 
+    def add_tail(self, scene: Any, pose: np.ndarray | None) -> None:
+        """The tail at `pose` (bend, twist, spread; None: the genome's) as
+        triangles on the fuselage at the current pose."""
+        if not self.draw_tail:
+            return
+        tail = self.creature.genome.tail
+        bend, twist, spread = (tail.bend, 0.0, tail.spread) if pose is None else pose
+        b = self.creature.fuselage_body
+        rot, pos = self.data.xmat[b].reshape(3, 3), self.data.xpos[b]
+        for tri in tail_fan(self.creature, bend=bend, twist=twist, spread=spread):
+            w = tri @ rot.T + pos
+            add_triangle(self.renderer.scene if scene is None else scene, w[0], w[1], w[2],
+                         TAIL_RGBA)
+
     def frame(self, qpos: np.ndarray, view: View, qvel: np.ndarray | None = None,
               overlay: Overlay | None = None, trail: np.ndarray | None = None,
-              forces: list[tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
+              forces: list[tuple[np.ndarray, np.ndarray]] | None = None,
+              tail_pose: np.ndarray | None = None) -> np.ndarray:
         """One RGB image (height, width, 3) of the creature at `qpos`."""
         import mujoco
 
@@ -368,9 +416,11 @@ class FlightRenderer:
                                    scene_option=self.option)
         scene = self.renderer.scene
         scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = 1
+        self.add_tail(scene, tail_pose)
         if trail is not None and len(trail) > 1:
             add_polyline(scene, trail, TRAIL_RGBA, width=2.0)
-        draw_overlay(scene, overlay, marker_radius=0.15 * self.radius)
+        draw_overlay(scene, overlay, marker_radius=0.15 * self.radius,
+                     origin=self.data.xpos[self.creature.fuselage_body].copy())
         for start, end in forces or []:
             add_arrow(scene, start, end, 0.012 * self.radius, LIFT_RGBA)
         return self.renderer.render().copy()
@@ -405,7 +455,8 @@ class FlightRenderer:
         return View(lookat=lookat, azimuth=view.azimuth, elevation=view.elevation,
                     distance=dist)
 
-    def strip(self, qpos: np.ndarray, view: View, lines: np.ndarray | None = None) -> np.ndarray:
+    def strip(self, qpos: np.ndarray, view: View, lines: np.ndarray | None = None,
+              tail_poses: np.ndarray | None = None) -> np.ndarray:
         """All poses `qpos` (P, nq) in one scene (a sequential image)."""
         import mujoco
 
@@ -413,25 +464,31 @@ class FlightRenderer:
         self.renderer.update_scene(self.data, camera=self._camera(view),
                                    scene_option=self.strip_option)
         scene = self.renderer.scene
-        for q in qpos[1:]:
+        self.add_tail(scene, None if tail_poses is None else tail_poses[0])
+        for k, q in enumerate(qpos[1:], start=1):
             self.pose(q)
             mujoco.mjv_addGeoms(self.model, self.data, self.strip_option, self.perturb,
                                 mujoco.mjtCatBit.mjCAT_DYNAMIC, scene)
+            self.add_tail(scene, None if tail_poses is None else tail_poses[k])
         if lines is not None:
             add_polyline(scene, lines, STRIP_LINE_RGBA, width=2.0)
         return self.renderer.render().copy()
 
-    def patch_forces(self, aero: Any) -> list[tuple[np.ndarray, np.ndarray]]:
+    def patch_forces(self, aero: Any,
+                     tail_pose: np.ndarray | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
         """World (center, force) of every film and tail patch at the current
-        pose and velocity (eqs. 2-3 through _core.patch_force)."""
+        pose and velocity (eqs. 2-3 through _core.patch_force); the tail at
+        `tail_pose` (bend, twist, spread; None: the genome's)."""
         from . import _core
 
         c = self.creature
         d = self.data
         tail = c.genome.tail
+        bend, twist, spread = (tail.bend, 0.0, tail.spread) if tail_pose is None else tail_pose
         forward = d.xmat[c.fuselage_body].reshape(3, 3)[:, 0].copy()
         out = []
-        for patches in (c.core.film_patches, c.core.tail_patches(tail.bend, 0.0, tail.spread)):
+        for patches in (c.core.film_patches,
+                        c.core.tail_patches(float(bend), float(twist), float(spread))):
             for center, normal, area, body in zip(patches["center"], patches["normal"],
                                                   patches["area"], patches["body"],
                                                   strict=True):
@@ -459,30 +516,82 @@ class FlightRenderer:
 # ---------------------------------------------------------------- a flight
 @dataclass
 class Flight:
-    """A recorded flight: time (T,), qpos (T, nq), qvel (T, nv)."""
+    """A recorded flight: time (T,), qpos (T, nq), qvel (T, nv); with a brain
+    on a path also the path (N, 3, world), the target point (T, 3) and the
+    tail pose (T, 3: bend, twist, spread) of each row."""
 
     time: np.ndarray
     qpos: np.ndarray
     qvel: np.ndarray
     end_reason: str
+    path: np.ndarray | None = None
+    target: np.ndarray | None = None
+    tail: np.ndarray | None = None
+
+    def row(self, t: float) -> int:
+        """The recorded row at or just before time t."""
+        return int(np.clip(np.searchsorted(self.time, t, side="right") - 1, 0,
+                           len(self.time) - 1))
 
 
-def fly_for_render(creature: Creature, cfg: Config, steps: int) -> Flight:
+def tail_poses(creature: Creature, settings: Any, outputs: np.ndarray) -> np.ndarray:
+    """Tail pose of each recorded row from the brain's outputs (the formula of
+    cpp/episode.cc: outputs 2N..2N+2 move bend, twist and spread). Row r holds
+    the outputs that drove the step ending at r; row 0 (zeros) is neutral."""
+    tail = creature.genome.tail
+    o = np.asarray(outputs)[:, 2 * creature.model.nu:2 * creature.model.nu + 3]
+    bend = np.clip(tail.bend + o[:, 0] * settings.tail_bend_max, settings.tail_bend_min,
+                   settings.tail_bend_max)
+    twist = o[:, 1] * settings.tail_twist_max
+    half = 0.5 * (settings.tail_spread_max - settings.tail_spread_min)
+    spread = np.clip(tail.spread + o[:, 2] * half, settings.tail_spread_min,
+                     settings.tail_spread_max)
+    return np.column_stack([bend, twist, spread])
+
+
+def fly_for_render(creature: Creature, cfg: Config, steps: int, brain: Any = None,
+                   path: Any = None) -> Flight:
+    """Fly and record; with a stage-2 `brain` (patagia.brain.Brain) on `path`
+    (patagia.paths.Path) as `patagia simulate --brain --path` does."""
     from .episode import episode_settings, fly
 
-    result = fly([creature], episode_settings(cfg, steps=steps, record=True))[0]
+    settings = episode_settings(cfg, steps=steps, record=True)
+    if brain is not None:
+        st = cfg.stage2
+        settings.check_time = steps * cfg.sim.control_dt
+        settings.abort_on_heading_failure = False
+        result = fly([creature], settings, 1, [brain.layout.core(brain.weights)],
+                     [path.core(cfg.sim.altitude, st.lookahead, st.target_time,
+                                st.target_min)])[0]
+    else:
+        result = fly([creature], settings)[0]
     if result.error or result.recording is None:
         raise RuntimeError(f"simulation failed: {result.error or 'no recording'}")
     rec = result.recording
-    return Flight(time=np.asarray(rec["time"]), qpos=np.asarray(rec["qpos"]),
-                  qvel=np.asarray(rec["qvel"]), end_reason=result.end_reason)
+    flight = Flight(time=np.asarray(rec["time"]), qpos=np.asarray(rec["qpos"]),
+                    qvel=np.asarray(rec["qvel"]), end_reason=result.end_reason)
+    if brain is not None:
+        flight.path = path.world(cfg.sim.altitude)
+        flight.target = np.asarray(rec["path_target"])
+        flight.tail = tail_poses(creature, settings, rec["outputs"])
+    return flight
+
+
+def frame_extras(flight: Flight, t: float) -> tuple[Overlay | None, np.ndarray | None]:
+    """The path/target overlay and the tail pose to draw at time t."""
+    if flight.path is None:
+        return None, None
+    k = flight.row(t)
+    target = None if flight.target is None else flight.target[k]
+    return Overlay(path=flight.path, target=target), \
+        (None if flight.tail is None else flight.tail[k])
 
 
 def interpolate(flight: Flight, t: float) -> tuple[np.ndarray, np.ndarray]:
     """qpos, qvel at time t: linear between recorded rows, the free joint's
     quaternion normalised (rows are 0.05 s apart, small rotations)."""
     times = flight.time
-    i = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1))
+    i = flight.row(t)
     j = min(i + 1, len(times) - 1)
     w = 0.0 if j == i else float(np.clip((t - times[i]) / (times[j] - times[i]), 0.0, 1.0))
     qa, qb = flight.qpos[i], flight.qpos[j]
@@ -587,33 +696,46 @@ def _progress(total: int, label: str) -> Any:
                     disable=not console.is_terminal)
 
 
+def _force_scale(fr: FlightRenderer, cfg: Config) -> float:
+    """Arrow length per newton: a patch carrying its share of the weight is
+    drawn 0.6 creature radii long."""
+    c = fr.creature
+    npatch = len(c.core.film_patches["area"]) + 2
+    return 0.6 * fr.radius * npatch / max(c.mass * cfg.sim.gravity, 1e-9)
+
+
+def _draw(fr: FlightRenderer, flight: Flight, t: float, view: View,
+          aero: Any = None, force_scale: float = 0.0) -> np.ndarray:
+    """The frame at time t: pose, trail, stage-2 path/target/tail, and force
+    arrows when `aero` is given."""
+    q, v = interpolate(flight, t)
+    overlay, tail_pose = frame_extras(flight, t)
+    fr.pose(q, v)
+    arrows = None
+    if aero is not None:
+        arrows = [(p, p + _clamp(f * force_scale, 1.2 * fr.radius))
+                  for p, f in fr.patch_forces(aero, tail_pose)]
+    return fr.frame(q, view, qvel=v, overlay=overlay, trail=_trail(flight, t), forces=arrows,
+                    tail_pose=tail_pose)
+
+
 def render_video(creature: Creature, cfg: Config, flight: Flight, path: Path, width: int,
-                 height: int, fps: float, forces: bool = False, films: bool = True,
-                 overlay: Overlay | None = None) -> int:
+                 height: int, fps: float, forces: bool = False, films: bool = True) -> int:
     """Frames of `flight` at `fps` from the chase camera into `path`."""
     from .episode import aero_params
 
     times = np.arange(0.0, float(flight.time[-1]) + 1e-9, 1.0 / fps)
-    aero = aero_params(cfg, True)
-    with FlightRenderer(creature, width, height, films=films) as fr:
+    with FlightRenderer(creature, width, height, films=films,
+                        moving_tail=flight.tail is not None) as fr:
         views = chase_views(flight, times, distance=2.6 * fr.radius)
-        scale = 0.6 * fr.radius / max(creature.mass * cfg.sim.gravity, 1e-9)
-        npatch = len(creature.core.film_patches["area"]) + 2
-        scale *= npatch
+        aero = aero_params(cfg, True) if forces else None
+        scale = _force_scale(fr, cfg)
 
         def frames():
             with _progress(len(times), f"rendering {path.name}") as bar:
                 task = bar.add_task("render", total=len(times))
                 for t, view in zip(times, views, strict=True):
-                    q, v = interpolate(flight, float(t))
-                    trail = _trail(flight, float(t))
-                    fr.pose(q, v)
-                    arrows = None
-                    if forces:
-                        arrows = [(p, p + _clamp(f * scale, 1.2 * fr.radius))
-                                  for p, f in fr.patch_forces(aero)]
-                    yield fr.frame(q, view, qvel=v, overlay=overlay, trail=trail,
-                                   forces=arrows)
+                    yield _draw(fr, flight, float(t), view, aero, scale)
                     bar.advance(task)
 
         return write_video(path, frames(), fps)
@@ -639,24 +761,20 @@ def render_still(creature: Creature, cfg: Config, flight: Flight, path: Path, wi
 
     from .episode import aero_params
 
-    with FlightRenderer(creature, width, height, films=films) as fr:
+    with FlightRenderer(creature, width, height, films=films,
+                        moving_tail=flight.tail is not None) as fr:
         if at is None:
             qpos, view, shown = strip_layout(flight, every, fr.radius)
             view = fr.fit_view(qpos, view)
-            img = fr.strip(qpos, view, lines=shown)
+            poses = None if flight.tail is None else flight.tail[::max(1, every)]
+            img = fr.strip(qpos, view, lines=shown, tail_poses=poses)
         else:
             t = float(np.clip(at, 0.0, flight.time[-1]))
-            view = chase_views(flight, np.arange(0.0, t + 1e-9, 0.05)[-200:] if t > 0
-                               else np.array([0.0]), distance=2.6 * fr.radius)[-1]
-            q, v = interpolate(flight, t)
-            fr.pose(q, v)
-            arrows = None
-            if forces:
-                scale = 0.6 * fr.radius * (len(creature.core.film_patches["area"]) + 2) / \
-                    max(creature.mass * cfg.sim.gravity, 1e-9)
-                arrows = [(p, p + _clamp(f * scale, 1.2 * fr.radius))
-                          for p, f in fr.patch_forces(aero_params(cfg, True))]
-            img = fr.frame(q, view, qvel=v, trail=_trail(flight, t), forces=arrows)
+            # the chase camera's heading is smoothed over the flight so far
+            times = np.arange(0.0, t + 1e-9, 0.05) if t > 0 else np.array([0.0])
+            view = chase_views(flight, times, distance=2.6 * fr.radius)[-1]
+            img = _draw(fr, flight, t, view, aero_params(cfg, True) if forces else None,
+                        _force_scale(fr, cfg))
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     imageio.imwrite(tmp, img, format="PNG")
     tmp.replace(path)
@@ -703,10 +821,23 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     cfg = run_config(args.genome, args)
     genome = load_creature_genome(args.genome, cfg)
-    steps = cfg.fitness.steps if args.seconds is None else \
+    brain = path = None
+    if args.brain or args.path:
+        from .paths import resolve
+        from .stage2 import load_brain
+
+        if not (args.brain and args.path):
+            raise UsageError("--brain and --path go together")
+        brain = load_brain(args.brain, cfg)
+        if brain.genome.to_dict() != genome.to_dict():
+            raise UsageError(f"brain {args.brain} was trained for another creature than "
+                             f"{args.genome}")
+        path = resolve(args.path, cfg.stage2.path_glide_ratio)
+    default_steps = cfg.stage2.steps if brain else cfg.fitness.steps
+    steps = default_steps if args.seconds is None else \
         max(1, round(args.seconds / cfg.sim.control_dt))
     creature = develop(genome, cfg)
-    flight = fly_for_render(creature, cfg, steps)
+    flight = fly_for_render(creature, cfg, steps, brain=brain, path=path)
     films = not args.no_films
     if still:
         render_still(creature, cfg, flight, out, width, height,
@@ -729,7 +860,8 @@ def register_cli(subparsers: Any, common: Any) -> None:
     p.add_argument("genome", metavar="RUN_OR_GENOME", help="genome JSON file or run folder")
     p.add_argument("-o", "--output", required=True, metavar="FILE",
                    help="FILE.mp4 or FILE.gif (video), FILE.png (strip, or --frame)")
-    p.add_argument("--seconds", type=float, help="flight length (default: 500 steps = 25 s)")
+    p.add_argument("--seconds", type=float,
+                   help="flight length (default: 500 steps = 25 s; with --brain 1000 steps)")
     p.add_argument("--width", type=int, help="pixels (default 640; strip 1600)")
     p.add_argument("--height", type=int, help="pixels (default 480; strip 600)")
     p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
@@ -741,5 +873,9 @@ def register_cli(subparsers: Any, common: Any) -> None:
     p.add_argument("--frame", type=float, metavar="T",
                    help="with -o FILE.png: the chase-camera frame at T seconds")
     p.add_argument("--no-films", action="store_true", help="hide the films")
+    p.add_argument("--brain", metavar="FILE_OR_RUN",
+                   help="stage 2: fly with this brain (brain JSON or stage-2 run folder)")
+    p.add_argument("--path", metavar="NAME_OR_FILE",
+                   help="stage 2: the path to follow, drawn with the brain's target point")
     common(p)
     p.set_defaults(func=cmd_render)
