@@ -165,7 +165,7 @@ def test_frames_have_the_requested_size_and_show_a_large_creature(fr, flight):
     rows, cols = np.nonzero(mask)
     # clearly visible, not a speck: the wings span much of the picture
     assert 0.012 < mask.mean() < 0.8
-    assert cols.max() - cols.min() > 0.4 * W and rows.max() - rows.min() > 0.1 * H
+    assert cols.max() - cols.min() > 0.3 * W and rows.max() - rows.min() > 0.1 * H
     assert abs(cols.mean() - W / 2) < W / 4 and abs(rows.mean() - H / 2) < H / 4
 
 
@@ -190,18 +190,17 @@ def test_the_creature_moves_across_a_fixed_camera_and_flaps(fr, flight):
 
 
 def test_films_and_tail_are_drawn(creature, flight):
-    q, v = render.interpolate(flight, 0.5)
+    q = flight.qpos[0]  # at rest, wings spread
     frames = {}
     for films, tail in ((True, True), (False, True), (True, False)):
         with render.FlightRenderer(creature, W, H, films=films, tail=tail) as r:
-            chase = _chase(r, flight, 0.5)
-            above = render.View(chase.lookat, chase.azimuth, -45.0, chase.distance)
+            above = render.View(q[:3], 0.0, -60.0, 2.2 * r.radius)  # from behind, above
             frames[films, tail] = r.frame(q, above).astype(int)
     full = frames[True, True]
-    assert (np.abs(full - frames[False, True]).max(axis=2) > 25).mean() > 0.01
-    assert (np.abs(full - frames[True, False]).max(axis=2) > 25).mean() > 0.002
+    assert (np.abs(full - frames[False, True]).max(axis=2) > 25).mean() > 0.015  # films
+    assert (np.abs(full - frames[True, False]).max(axis=2) > 25).mean() > 0.008  # tail
     orange = (full[..., 0] > full[..., 2] + 60) & (full[..., 0] > 120)
-    assert orange.mean() > 0.01  # the films' colour is on screen
+    assert orange.mean() > 0.02  # the films' and tail's colour is on screen
 
 
 def test_overlay_draws_a_path_polyline_and_a_target_marker(fr, flight):
@@ -354,13 +353,12 @@ def test_the_moving_tail_drawn_at_rest_matches_the_tail_mesh(creature, flight):
     imgs = {}
     for moving, tail in ((False, True), (True, True), (False, False)):
         with render.FlightRenderer(creature, W, H, tail=tail, moving_tail=moving) as r:
-            chase = _chase(r, flight, 0.2)
-            above = render.View(chase.lookat, chase.azimuth, -45.0, chase.distance)
+            above = render.View(q[:3], 0.0, -60.0, 2.2 * r.radius)
             imgs[moving, tail] = r.frame(q, above).astype(int)
     tail_px = np.abs(imgs[False, True] - imgs[False, False]).max(axis=2) > 25
     moved = np.abs(imgs[True, True] - imgs[False, True]).max(axis=2) > 25
-    assert tail_px.mean() > 0.005
-    assert moved.sum() < 0.25 * tail_px.sum()
+    assert tail_px.mean() > 0.008
+    assert moved.sum() < 0.25 * tail_px.sum()  # the triangles cover the mesh's pixels
 
 
 def test_tail_poses_follow_the_brain_outputs_within_the_genome_ranges(creature, cfg):

@@ -92,7 +92,7 @@ def controller_figure(creature: Creature) -> Figure:
     plt = _pyplot()
     t, sig = controller_signals(creature)
     g = creature.genome
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.2), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(8.5, 5.2), sharex=True)
     cmap = plt.get_cmap("viridis")
     k = len(g.segments)
     for dof, ax, label in (("theta", axes[0], "θ (flap/dihedral)"),
@@ -106,7 +106,7 @@ def controller_figure(creature: Creature) -> Figure:
         ax.grid(alpha=0.3)
         for c in range(1, 2):
             ax.axvline(c * g.cycle, color="0.6", ls=":", lw=1)
-    axes[0].legend(fontsize=7, ncol=min(k, 5), loc="upper right")
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     axes[1].set_xlabel(f"time (s); cycle D = {g.cycle:.3g} s, {g.control_points} control points")
     axes[0].set_title("Controller signals of the left wing (two cycles)")
     fig.tight_layout()
@@ -164,6 +164,7 @@ def trajectory_figure(traj: Trajectory) -> Figure:
     view.set_xlabel("x (m)")
     view.set_ylabel("y (m)")
     view.set_zlabel("z (m)")
+    view.set_box_aspect(None, zoom=0.82)  # room for the axis labels
     view.legend(fontsize=7, loc="upper left")
     for ax in (top, side):
         ax.grid(alpha=0.3)

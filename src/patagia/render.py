@@ -176,9 +176,9 @@ def render_xml(creature: Creature, width: int, height: int) -> str:
     asset = ET.SubElement(root, "asset")
     ET.SubElement(asset, "texture", name="sky", type="skybox", builtin="gradient",
                   rgb1="0.30 0.52 0.86", rgb2="0.93 0.95 0.98", width="512", height="3072")
+    # low-contrast squares without edge lines: a distant checker otherwise shows moire
     ET.SubElement(asset, "texture", name="ground", type="2d", builtin="checker",
-                  rgb1="0.46 0.60 0.36", rgb2="0.38 0.52 0.30", mark="edge",
-                  markrgb="0.30 0.42 0.25", width="512", height="512")
+                  rgb1="0.45 0.59 0.36", rgb2="0.39 0.53 0.31", width="512", height="512")
     reps = GROUND_HALF / GROUND_SQUARE  # one texture holds 2x2 squares
     ET.SubElement(asset, "material", name="ground", texture="ground",
                   texrepeat=_fmt([reps, reps]), reflectance="0")
@@ -605,7 +605,7 @@ def interpolate(flight: Flight, t: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def chase_views(flight: Flight, times: np.ndarray, distance: float, elevation: float = -20.0,
-                side: float = 35.0, tau: float = 1.0) -> list[View]:
+                side: float = 25.0, tau: float = 1.0) -> list[View]:
     """A camera behind-above the creature, turning with its smoothed heading
     (time constant `tau` s) so flapping does not shake the picture."""
     views = []
