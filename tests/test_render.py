@@ -399,3 +399,17 @@ def test_render_brain_without_path_exits_2(genome_file, brain_file, tmp_path, ca
     assert main(["render", str(genome_file), "--brain", str(brain_file),
                  "-o", str(tmp_path / "x.png")]) == 2
     assert "--path" in capsys.readouterr().err
+
+
+def test_render_of_a_stage1_run_folder_flies_its_best_with_its_config(tmp_path, capsys):
+    run = tmp_path / "evo"
+    assert main(["evolve", "--out", str(run), "--quiet", "--set", "ga.population=4",
+                 "--set", "ga.generations=1", "--set", "fitness.steps=20",
+                 "--set", "sim.altitude=3"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "best.png"
+    assert main(["render", str(run), "--seconds", "5", "--frame", "0.2", "--width", "96",
+                 "--height", "64", "-o", str(out)]) == 0
+    assert imageio.imread(out).shape[:2] == (64, 96)
+    # the run's config.toml (a start 3 m up) is used, not the 1000 m default
+    assert "ground" in capsys.readouterr().out
