@@ -1,0 +1,269 @@
+"""`patagia view`: the precomputed flight and scene geometry against MuJoCo
+and the C++ core, run folders, CLI errors, and the real viewer driven in
+Debian's headless chromium (software WebGL) with playwright."""
+
+from __future__ import annotations
+
+import io
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+from patagia import cli, viewer
+from patagia.brain import Brain, Layout
+from patagia.config import Config
+from patagia.develop import develop
+from patagia.genome import random_genome
+from patagia.paths import builtin
+
+CHROMIUM = "/usr/bin/chromium"
+# software WebGL in headless chromium: ANGLE on SwiftShader (Vulkan)
+CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+SEED = 4  # a random genome whose films are large from the viewer's camera
+
+
+@pytest.fixture(scope="module")
+def cfg() -> Config:
+    return Config()
+
+
+@pytest.fixture(scope="module")
+def creature(cfg):
+    return develop(random_genome(np.random.default_rng(SEED), cfg.genome), cfg)
+
+
+@pytest.fixture(scope="module")
+def flight(creature, cfg):
+    return viewer.fly_recorded(creature, cfg, steps=40)
+
+
+# ------------------------------------------------------------ flight, geometry
+def test_frames_are_mujoco_kinematics_of_the_recorded_qpos(creature, flight):
+    rec = flight.result.recording
+    assert flight.frames == len(rec["time"]) == 41
+    data = mujoco.MjData(creature.model)
+    for k in (0, 17, 40):
+        data.qpos[:] = rec["qpos"][k]
+        mujoco.mj_kinematics(creature.model, data)
+        np.testing.assert_allclose(flight.body_pos[k], data.xpos, atol=1e-12)
+        np.testing.assert_allclose(flight.body_quat[k], data.xquat, atol=1e-12)
+        np.testing.assert_allclose(flight.com[k], data.xipos[1], atol=1e-12)
+    # the flight moves: +x at about the start speed
+    assert flight.com[-1, 0] - flight.com[0, 0] == pytest.approx(50.0 * 2.0, rel=0.2)
+
+
+def test_tail_fan_has_the_core_tail_patches_centres_and_normal(creature):
+    for bend, twist, spread in ((0.1, 0.0, 1.0), (-0.3, 0.4, 2.0), (0.25, -0.2, 0.6)):
+        tris = viewer.tail_triangles(creature, bend, twist, spread, slices=400)
+        core = creature.core.tail_patches(bend, twist, spread)
+        normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        area = 0.5 * np.linalg.norm(normal, axis=1)
+        unit = normal / (2 * area[:, None])
+        np.testing.assert_allclose(unit, np.broadcast_to(core["normal"][0], unit.shape),
+                                   atol=1e-9)
+        centroid = tris.mean(axis=1)
+        half = len(tris) // 2
+        # side = normal x midline; the core's patch sgn=-1 is the half towards -side
+        for k, part in enumerate((slice(0, half), slice(half, None))):
+            c = (area[part, None] * centroid[part]).sum(0) / area[part].sum()
+            np.testing.assert_allclose(c, core["center"][k], atol=2e-5)
+            assert area[part].sum() == pytest.approx(core["area"][k], rel=1e-4)
+
+
+def test_capsule_mesh_spans_the_capsule(creature):
+    verts, faces = viewer.capsule_mesh(0.05, 0.4)
+    assert faces.max() < len(verts)
+    np.testing.assert_allclose(verts[:, 2].min(), -0.45, atol=1e-12)
+    np.testing.assert_allclose(verts[:, 2].max(), 0.45, atol=1e-12)
+    np.testing.assert_allclose(np.hypot(verts[:, 0], verts[:, 1]).max(), 0.05, atol=1e-12)
+
+
+def test_brain_flight_carries_path_target_and_tail_pose(creature, cfg):
+    g = creature.genome
+    layout = Layout.for_genome(g, cfg.stage2.hidden_ratio)
+    w = np.random.default_rng(1).normal(0.0, 0.3, layout.n_weights)
+    brain = Brain(g, layout, w)
+    path = builtin("left", cfg.stage2.path_glide_ratio)
+    f = viewer.fly_recorded(creature, cfg, 30, brain, path)
+    rec = f.result.recording
+    np.testing.assert_array_equal(f.target, rec["path_target"][:f.frames])
+    np.testing.assert_allclose(f.path, path.world(cfg.sim.altitude))
+    # the tail pose follows the brain's tail outputs within the genome ranges
+    r = cfg.genome
+    assert np.all((f.tail[:, 0] >= r.tail_bend[0]) & (f.tail[:, 0] <= r.tail_bend[1]))
+    assert np.all((f.tail[:, 2] >= r.tail_spread[0]) & (f.tail[:, 2] <= r.tail_spread[1]))
+    o = rec["outputs"][5, 2 * creature.model.nu:]
+    assert f.tail[5, 1] == pytest.approx(o[1] * max(map(abs, r.tail_twist)))
+    assert np.ptp(f.tail[:, 0]) > 0  # it moves
+
+
+def test_run_folder_offers_each_generation_and_the_last_population(tmp_path, cfg):
+    from patagia.stage1 import evolve
+
+    small = Config()
+    small.apply_overrides(["ga.population=4", "ga.generations=2", "fitness.steps=10"])
+    evolve(small, tmp_path / "run", seed=0)
+    choices = viewer.run_choices(tmp_path / "run", small)
+    assert choices.generation_labels() == ["final best", "generation 0", "generation 1"]
+    assert choices.checkpoint_generation == 1
+    assert choices.individual_labels("generation 0") == ["best"]
+    labels = choices.individual_labels("generation 1")
+    assert len(labels) == 4 and labels[0].startswith("#1 ")
+    assert choices.fitness == sorted(choices.fitness, reverse=True)
+    best = choices.genome("final best", "best", small)
+    assert choices.genome("generation 1", labels[0], small).to_dict() == best.to_dict()
+    assert choices.genome("generation 1", labels[3], small).to_dict() == \
+        choices.population[3].to_dict()
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, cfg):
+    assert cli.main(["view", str(tmp_path / "missing.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "missing.json" in err
+    g = tmp_path / "g.json"
+    g.write_text(random_genome(np.random.default_rng(0), cfg.genome).to_json())
+    assert cli.main(["view", str(g), "--path", "left"]) == 2
+    assert "--brain and --path go together" in capsys.readouterr().err
+    assert cli.main(["view", str(g), "--seconds", "-1"]) == 2
+    assert cli.main(["view", str(g), "--port", "70000"]) == 2
+
+
+# ---------------------------------------------------------------- the browser
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    import imageio.v3 as iio
+
+    return iio.imread(io.BytesIO(png))[..., :3].astype(np.float64)
+
+
+def _film_pixels(img: np.ndarray) -> int:
+    """Pixels of the films' orange (FILM_RGB, lit and shaded)."""
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return int(np.sum((r > 150) & (r - b > 90) & (g > 0.35 * r) & (g < 0.85 * r)))
+
+
+class _Lines:
+    """A subprocess's stdout, line by line, without blocking the test."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.q: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=self._read, args=(proc.stdout,), daemon=True).start()
+
+    def _read(self, stream) -> None:
+        for line in stream:
+            self.q.put(line)
+
+    def wait_for(self, text: str, timeout: float) -> str:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            try:
+                line = self.q.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            self.seen.append(line)
+            if text in line:
+                return line
+        raise AssertionError(f"no {text!r} within {timeout} s; output: {''.join(self.seen)}")
+
+
+@pytest.mark.timeout(240)
+def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
+    from playwright.sync_api import sync_playwright
+
+    genome = tmp_path / "genome.json"
+    genome.write_text(random_genome(np.random.default_rng(SEED), cfg.genome).to_json())
+    port = _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "patagia.cli", "view", str(genome), "--port", str(port),
+         "--seconds", "5", "--paused"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        out = _Lines(proc)
+        line = out.wait_for("http://", timeout=90)
+        url = line[line.index("http://"):].split()[0]
+        assert url == f"http://127.0.0.1:{port}"
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 900, "height": 560})
+            page.set_default_timeout(60_000)
+            page.goto(url)
+            status = page.get_by_text("t = ").first
+            status.wait_for()
+            renderer = page.evaluate(
+                "() => { const g = document.createElement('canvas').getContext('webgl2');"
+                " const d = g && g.getExtension('WEBGL_debug_renderer_info');"
+                " return g ? (d ? g.getParameter(d.UNMASKED_RENDERER_WEBGL) : 'webgl2') : ''; }")
+            assert renderer, "no WebGL context in headless chromium"
+            page.locator("#webgl-software-rendering button").first.click()  # the notice
+            canvas = page.locator("canvas").first
+
+            def shot(name: str) -> np.ndarray:
+                time.sleep(1.5)  # let the software renderer draw the new state
+                png = canvas.screenshot()
+                (tmp_path / name).write_bytes(png)
+                return _pixels(png)
+
+            start = shot("t0.png")
+            assert "t = 0.00 s" in status.inner_text()
+            # the canvas draws: sky, grid and creature, films included
+            assert start.std() > 20.0
+            assert _film_pixels(start) > 150
+            # the controls: play/pause, a time slider (and playback speed)
+            play = page.get_by_role("button", name="Play")
+            assert play.is_visible()
+            sliders = page.get_by_role("slider")
+            assert sliders.count() == 2
+            time_slider = sliders.nth(0)
+            assert float(time_slider.get_attribute("aria-valuemax")) == pytest.approx(5.0)
+            # play advances time; pause holds it
+            play.click()
+            page.wait_for_function(
+                "() => !document.body.innerText.includes('t = 0.00 s')", timeout=60_000)
+            page.get_by_role("button", name="Pause").click(force=True)
+            page.get_by_role("button", name="Play").wait_for()
+            time.sleep(1.0)
+            held = status.inner_text()
+            time.sleep(1.0)
+            assert status.inner_text() == held
+            # the slider moves the creature: back to the start, then to the end
+            time_slider.focus()
+            page.keyboard.press("Home")
+            page.wait_for_function(
+                "() => document.body.innerText.includes('t = 0.00 s')", timeout=60_000)
+            again = shot("t0_again.png")
+            page.keyboard.press("End")
+            page.wait_for_function(
+                "() => document.body.innerText.includes('t = 5.00 s')", timeout=60_000)
+            assert float(time_slider.get_attribute("aria-valuenow")) == pytest.approx(5.0)
+            end = shot("t5.png")
+            browser.close()
+        # same state, same picture; another state, another pose (camera follows)
+        assert np.abs(again - start).mean() < 2.0
+        assert np.abs(end - start).mean() > 3.0
+        assert np.abs(end - start).max(axis=-1).__gt__(60).sum() > 500
+        proc.send_signal(signal.SIGINT)  # Ctrl-C
+        assert proc.wait(timeout=30) == 0
+        out.wait_for("stopped", timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if proc.stdout:
+            proc.stdout.close()
+
