@@ -304,7 +304,8 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
     write_atomic(out / "config.toml", cfg.dumps())
 
     evaluator = evaluator or LocalEvaluator(cfg, workers=workers, record=needs_recording(cfg))
-    chunk = max(8, 8 * workers)
+    # an evaluator may say how many genomes keep it busy (RayEvaluator.batch)
+    chunk = getattr(evaluator, "batch", None) or max(8, 8 * workers)
     elites = n_elites(size, cfg.ga.elite)
     planned = size + (total - 1) * (size - elites)
     breeding, ops = Breeding.from_config(cfg.ga), variation(cfg)
@@ -376,8 +377,14 @@ def cmd_evolve(args: argparse.Namespace) -> int:
 
             cfg = _config(args)
             seed = 0 if args.seed is None else args.seed
+        evaluator = None
+        if args.ray:
+            from .ray_backend import RayEvaluator
+
+            evaluator = RayEvaluator(cfg, args.ray, threads=args.workers,
+                                     record=needs_recording(cfg))
         result = evolve(cfg, out, seed=seed, workers=args.workers, resume=args.resume,
-                        overwrite=args.overwrite, progress=not args.quiet)
+                        overwrite=args.overwrite, evaluator=evaluator, progress=not args.quiet)
     except RunDirError as e:
         raise UsageError(str(e)) from None
     rec = result.best_record
@@ -400,5 +407,7 @@ def register_cli(subparsers, common) -> None:
     mode.add_argument("--overwrite", action="store_true",
                       help="replace the run in DIR (removes only run files)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
+                   "('auto': the one started here; --workers threads per task)")
     common(p)
     p.set_defaults(func=cmd_evolve)
