@@ -48,7 +48,7 @@ GRID_SECTION = 50.0      # m: its bold lines; the grid moves in steps of this
 GRID_SIZE = 600.0        # m
 SKY_TOP, SKY_HORIZON = (118, 164, 222), (226, 236, 246)
 CAMERA_DIRECTION = np.array([-1.0, 0.6, 0.42])  # from the creature: behind, left, above
-CAMERA_DISTANCE = 1.45   # creature spans
+CAMERA_DISTANCE = 1.7    # creature spans
 TICK = 1.0 / 25.0        # s: the main loop's period
 SPEEDS = (0.1, 4.0)      # playback speed range (x real time)
 
@@ -353,6 +353,7 @@ class Viewer:
                                        hint="keep the creature at the centre of the view")
         self.status = gui.add_markdown("")
         self.generation = self.individual = None
+        self._switching = False
         if self.choices is not None:
             with gui.add_folder("Run"):
                 labels = self.choices.generation_labels()
@@ -364,12 +365,18 @@ class Viewer:
 
             @self.generation.on_update
             def _(_event: Any) -> None:
-                self.individual.options = self.choices.individual_labels(self.generation.value)
+                self._switching = True  # new options reset the individual: load once
+                try:
+                    self.individual.options = self.choices.individual_labels(
+                        self.generation.value)
+                finally:
+                    self._switching = False
                 self._load_choice()
 
             @self.individual.on_update
             def _(_event: Any) -> None:
-                self._load_choice()
+                if not self._switching:
+                    self._load_choice()
 
         @self.play.on_click
         def _(_event: Any) -> None:
@@ -592,6 +599,8 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
         server.scene.set_background_image(sky_image(), format="png")
         server.scene.configure_default_lights(cast_shadow=False)  # software WebGL too
         server.scene.configure_environment_map(None)  # its reflections wash colours out
+        server.scene.add_light_hemisphere("/sky_light", sky_color=SKY_TOP,
+                                          ground_color=(120, 112, 100), intensity=1.2)
         viewer = Viewer(server, cfg, steps, brain, path, choices, playing)
         viewer.load(genome)
         shown_host = "localhost" if host in ("0.0.0.0", "::") else host
