@@ -61,6 +61,26 @@ def test_frames_are_mujoco_kinematics_of_the_recorded_qpos(creature, flight):
     assert flight.com[-1, 0] - flight.com[0, 0] == pytest.approx(50.0 * 2.0, rel=0.2)
 
 
+def test_nested_body_frames_recompose_the_world_poses(creature, flight):
+    model = creature.model
+    parent = model.body_parentid
+    lpos, lquat = viewer.local_poses(parent, flight.body_pos, flight.body_quat)
+    # hinges at the body origins: a wing body never moves in its parent's frame
+    np.testing.assert_allclose(lpos[:, 2:], np.broadcast_to(model.body_pos[2:], lpos[:, 2:].shape),
+                               atol=1e-12)
+    for k in (3, 40):
+        for b in range(2, model.nbody):
+            p = parent[b]
+            rp = np.zeros(9)
+            mujoco.mju_quat2Mat(rp, flight.body_quat[k, p])
+            rp = rp.reshape(3, 3)
+            np.testing.assert_allclose(flight.body_pos[k, p] + rp @ lpos[k, b],
+                                       flight.body_pos[k, b], atol=1e-12)
+            q = np.zeros(4)
+            mujoco.mju_mulQuat(q, flight.body_quat[k, p], lquat[k, b])
+            assert abs(abs(q @ flight.body_quat[k, b]) - 1.0) < 1e-12
+
+
 def test_tail_fan_has_the_core_tail_patches_centres_and_normal(creature):
     for bend, twist, spread in ((0.1, 0.0, 1.0), (-0.3, 0.4, 2.0), (0.25, -0.2, 0.6)):
         tris = viewer.tail_triangles(creature, bend, twist, spread, slices=400)

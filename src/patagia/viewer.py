@@ -182,6 +182,36 @@ def capsule_mesh(radius: float, half_length: float) -> tuple[np.ndarray, np.ndar
     return np.vstack(verts), np.vstack(faces).astype(np.uint32)
 
 
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of wxyz quaternions (broadcasting)."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b), -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def local_poses(parent: np.ndarray, pos: np.ndarray,
+                quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World body poses (..., nbody, 3/4) -> poses in each body's parent frame
+    (the world's for root bodies). Hinge joints sit at the body origins, so a
+    wing body's position in its parent never changes: only its orientation
+    has to be sent per frame."""
+    conj = quat * np.array([1.0, -1.0, -1.0, -1.0])
+    qp = conj[..., parent, :]
+    rel = pos - pos[..., parent, :]
+    # rotate rel by the parent's inverse: v + 2w(u x v) + 2u x (u x v), u = -vec
+    u, w = qp[..., 1:], qp[..., :1]
+    t = 2.0 * np.cross(u, rel)
+    lpos = rel + w * t + np.cross(u, t)
+    lquat = quat_multiply(qp, quat)
+    root = parent == 0
+    lpos[..., root, :] = pos[..., root, :]
+    lquat[..., root, :] = quat[..., root, :]
+    return lpos, lquat
+
+
 def tail_rotation(bend: float, twist: float) -> np.ndarray:
     """Tail frame in the fuselage frame: columns midline, side, normal (the
     geometry of cpp/aero.cc tail_patches: midline (-cos b, 0, -sin b), twist
@@ -444,9 +474,15 @@ class Viewer:
         span = creature_span(flight, creature)
         self.span = span
         self.world = self._add(scene.add_frame("/world", show_axes=False))
-        # one frame per body, moved every frame; the meshes hang on them
-        self.body_frames = {b: self._add(scene.add_frame(f"/world/b{b}", show_axes=False))
-                            for b in range(1, model.nbody)}
+        # one frame per body, nested like MuJoCo's tree; the meshes hang on them
+        parent = model.body_parentid.copy()
+        self.local_pos, self.local_quat = local_poses(parent, flight.body_pos, flight.body_quat)
+        self.sent_pos = np.full((model.nbody, 3), np.nan)
+        names = {0: "/world"}
+        for b in range(1, model.nbody):  # parents come before their children
+            names[b] = f"{names[int(parent[b])]}/b{b}"
+            self.body_frames[b] = self._add(scene.add_frame(names[b], show_axes=False))
+        self.body_names = names
         fus = creature.fuselage_body
         for gid in range(model.ngeom):
             if model.geom_type[gid] != mujoco.mjtGeom.mjGEOM_CAPSULE:
@@ -455,13 +491,13 @@ class Viewer:
             verts, faces = capsule_mesh(float(model.geom_size[gid, 0]),
                                         float(model.geom_size[gid, 1]))
             self._add(scene.add_mesh_simple(
-                f"/world/b{b}/geom{gid}", verts, faces,
+                f"{names[b]}/geom{gid}", verts, faces,
                 color=FUSELAGE_RGB if b == fus else WING_RGB,
                 position=model.geom_pos[gid].copy(), wxyz=model.geom_quat[gid].copy(),
                 cast_shadow=False, receive_shadow=False))
         for k, film in enumerate(creature.films):
             self._add(scene.add_mesh_simple(
-                f"/world/b{film.body}/film{k}", np.asarray(film.vertices),
+                f"{names[film.body]}/film{k}", np.asarray(film.vertices),
                 np.array([[0, 1, 2]], dtype=np.uint32), color=FILM_RGB,
                 opacity=FILM_OPACITY, side="double", flat_shading=True, cast_shadow=False,
                 receive_shadow=False))
@@ -469,11 +505,11 @@ class Viewer:
         self.tail_frame = self.tail_mesh = None
         if g.tail.radius > 0:
             self.tail_frame = self._add(scene.add_frame(
-                f"/world/b{fus}/tail", show_axes=False, position=creature.tail_vertex.copy()))
+                f"{names[fus]}/tail", show_axes=False, position=creature.tail_vertex.copy()))
             self.tail_spread = float(flight.tail[0, 2])
             verts, faces = tail_fan_local(g.tail.radius, self.tail_spread)
             self.tail_mesh = self._add(scene.add_mesh_simple(
-                f"/world/b{fus}/tail/fan", verts, faces, color=TAIL_RGB, side="double",
+                f"{names[fus]}/tail/fan", verts, faces, color=TAIL_RGB, side="double",
                 flat_shading=True, cast_shadow=False, receive_shadow=False))
         # trail: the whole flight faint, the part flown so far bright (chunks shown in turn)
         com = flight.com
@@ -526,8 +562,11 @@ class Viewer:
                 self.follow_offset = f.com[frame].copy()
             self.world.position = -self.follow_offset
             for b, h in self.body_frames.items():
-                h.position = f.body_pos[frame, b]
-                h.wxyz = f.body_quat[frame, b]
+                p = self.local_pos[frame, b]
+                if not np.allclose(p, self.sent_pos[b], rtol=0.0, atol=1e-9):
+                    h.position = p
+                    self.sent_pos[b] = p
+                h.wxyz = self.local_quat[frame, b]
             if self.tail_frame is not None:
                 bend, twist, spread = f.tail[frame]
                 self.tail_frame.wxyz = mat2quat(tail_rotation(bend, twist))
