@@ -126,6 +126,46 @@ def test_brain_flight_carries_path_target_and_tail_pose(creature, cfg):
     assert np.ptp(f.tail[:, 0]) > 0  # it moves
 
 
+def test_scene_handles_follow_the_shown_frame(creature, cfg):
+    """The server-side scene state (what the browser is sent) at a frame."""
+    import viser
+
+    g = creature.genome
+    layout = Layout.for_genome(g, cfg.stage2.hidden_ratio)
+    brain = Brain(g, layout, np.random.default_rng(2).normal(0.0, 0.5, layout.n_weights))
+    path = builtin("right", cfg.stage2.path_glide_ratio)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        v = viewer.Viewer(server, cfg, 40, brain, path, None, playing=False)
+        v.load(g)
+        f = v.flight
+        assert v.time.max == pytest.approx(f.time[-1])
+        spreads = set()
+        for k in (0, 12, 25, 40):
+            v.time.value = round(k * cfg.sim.control_dt, 9)  # as the slider does
+            assert v.shown == k
+            np.testing.assert_allclose(v.world.position, -f.com[k], atol=1e-9)
+            for b, h in v.body_frames.items():
+                np.testing.assert_allclose(h.wxyz, v.local_quat[k, b], atol=1e-6)
+            np.testing.assert_allclose(v.target.position, f.target[k], atol=1e-9)
+            assert sum(h.visible for h in v.trail_chunks) == k // viewer.TRAIL_CHUNK
+            assert f"t = {f.time[k]:.2f} s" in v.status.content
+            spreads.add(float(np.ptp(v.tail_mesh.vertices[:, 1])))
+        assert len(spreads) > 1  # the brain's tail output reshapes the fan
+        # playback: a tick of 0.5 s wall time at speed 2 moves 1 s on
+        v.time.value = 0.0
+        v.set_playing(True)
+        v.speed.value = 2.0
+        v.tick(0.5)
+        assert v.shown == 20 and v.play.label == "Pause"
+        v.follow.value = False  # the world stops following: it stays put
+        held = v.world.position.copy()
+        v.time.value = 1.5
+        np.testing.assert_allclose(v.world.position, held)
+    finally:
+        server.stop()
+
+
 def test_run_folder_offers_each_generation_and_the_last_population(tmp_path, cfg):
     from patagia.stage1 import evolve
 
