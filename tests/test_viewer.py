@@ -185,6 +185,20 @@ def test_run_folder_offers_each_generation_and_the_last_population(tmp_path, cfg
         choices.population[3].to_dict()
 
 
+def test_stage2_run_folder_flies_its_brain_on_its_training_path(tmp_path, cfg):
+    g = tmp_path / "g.json"
+    g.write_text(random_genome(np.random.default_rng(SEED), cfg.genome).to_json())
+    small = ["--set", "stage2.population=4", "--set", "stage2.generations=1",
+             "--set", "stage2.steps=20"]
+    assert cli.main(["train", "--creature", str(g), "--path", "zigzag", "--out",
+                     str(tmp_path / "one"), "--quiet", *small]) == 0
+    assert viewer._trained_path(tmp_path / "one") == "zigzag"
+    assert cli.main(["train", "--creature", str(g), "--paths", "random:2", "--out",
+                     str(tmp_path / "many"), "--quiet", *small]) == 0
+    with pytest.raises(cli.UsageError, match="pass --path"):
+        viewer._trained_path(tmp_path / "many")
+
+
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, cfg):
     assert cli.main(["view", str(tmp_path / "missing.json")]) == 2
     err = capsys.readouterr().err.strip()

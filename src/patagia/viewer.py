@@ -436,8 +436,14 @@ class Viewer:
         return int(np.clip(round(t / self.cfg.sim.control_dt), 0, self.flight.frames - 1))
 
     def _load_choice(self) -> None:
-        genome = self.choices.genome(self.generation.value, self.individual.value, self.cfg)
-        self.load(genome)
+        from .genome import GenomeError
+
+        try:
+            genome = self.choices.genome(self.generation.value, self.individual.value,
+                                         self.cfg)
+            self.load(genome)
+        except (GenomeError, ViewerError, OSError) as e:  # a file spoilt since the start
+            self.run_info.content = f"cannot show this choice: {e}"
 
     # ---------------------------------------------------------------- scene
     def load(self, genome: Genome) -> None:
@@ -663,6 +669,19 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
 
 
 # -------------------------------------------------------------------- CLI
+def _trained_path(folder: Path) -> str:
+    """The path a stage-2 run was trained on, when it was one path."""
+    from .cli import UsageError
+
+    try:
+        spec = str(json.loads((folder / "train.json").read_text())["paths"])
+    except (OSError, ValueError, KeyError, TypeError):
+        spec = ""
+    if not spec or spec.startswith("random:"):
+        raise UsageError(f"run folder {folder} was not trained on one path: pass --path")
+    return spec
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     from .cli import UsageError, _config, load_creature_genome
 
@@ -678,17 +697,18 @@ def cmd_view(args: argparse.Namespace) -> int:
     else:
         cfg = _config(args)
     brain = path = choices = None
-    brain_source = args.brain
+    brain_source, path_spec = args.brain, args.path
     if stage == "stage2":  # a stage-2 run folder: its brain flies its creature
         brain_source = brain_source or str(source)
-    if brain_source or args.path:
+        path_spec = path_spec or _trained_path(source)
+    if brain_source or path_spec:
         from .paths import resolve
         from .stage2 import load_brain
 
-        if not (brain_source and args.path):
+        if not (brain_source and path_spec):
             raise UsageError("--brain and --path go together")
         brain = load_brain(brain_source, cfg)
-        path = resolve(args.path, cfg.stage2.path_glide_ratio)
+        path = resolve(path_spec, cfg.stage2.path_glide_ratio)
         genome = brain.genome
         if stage != "stage2":
             mine = load_creature_genome(args.source, cfg)
