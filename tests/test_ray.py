@@ -169,3 +169,26 @@ def test_unreachable_cluster_is_one_line_and_exit_2(tmp_path: Path) -> None:
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and address in lines[0], done.stderr
         assert not (tmp_path / "run").exists()
+
+
+def test_train_on_ray_gives_the_history_of_local_threads(cluster: LocalCluster,
+                                                       tmp_path: Path) -> None:
+    from patagia.stage2 import train
+
+    def cfg() -> Config:
+        c = Config()
+        for k, v in (("stage2.population", 6), ("stage2.generations", 2),
+                     ("stage2.steps", 60)):
+            c.set(k, v)
+        return c
+
+    genome = random_genome(np.random.default_rng(6), Config().genome)
+    local = train(cfg(), genome, "random:2", str(tmp_path / "local"), seed=2, workers=2,
+                  progress=False)
+    on_ray = train(cfg(), genome, "random:2", str(tmp_path / "ray"), seed=2, workers=1,
+                   progress=False, ray=cluster.address)
+    strip = [{k: v for k, v in h.items() if k != "seconds"} for h in local["history"]]
+    assert [{k: v for k, v in h.items() if k != "seconds"} for h in on_ray["history"]] == strip
+    assert on_ray["best_fitness"] == local["best_fitness"]
+    assert (tmp_path / "ray" / "best.json").read_text() == \
+        (tmp_path / "local" / "best.json").read_text()

@@ -355,7 +355,7 @@ class LocalCluster:
                     os.kill(p, sig)
                 except (ProcessLookupError, PermissionError):
                     pass
-            deadline = time.monotonic() + 5.0
+            deadline = time.monotonic() + 2.0
             while pids and time.monotonic() < deadline:
                 pids = [p for p in pids if _alive(p)]
                 time.sleep(0.1)
