@@ -224,10 +224,23 @@ def _pixels(png: bytes) -> np.ndarray:
     return iio.imread(io.BytesIO(png))[..., :3].astype(np.float64)
 
 
+def _hue_pixels(img: np.ndarray, lo: float, hi: float) -> int:
+    """Saturated, lit pixels with hue in [lo, hi) degrees."""
+    from matplotlib.colors import rgb_to_hsv
+
+    hsv = rgb_to_hsv(img / 255.0)
+    hue = hsv[..., 0] * 360.0
+    return int(np.sum((hsv[..., 1] > 0.5) & (hsv[..., 2] > 0.35) & (hue >= lo) & (hue < hi)))
+
+
 def _film_pixels(img: np.ndarray) -> int:
-    """Pixels of the films' orange (FILM_RGB, lit and shaded)."""
-    r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    return int(np.sum((r > 150) & (r - b > 90) & (g > 0.35 * r) & (g < 0.85 * r)))
+    """The films' amber (FILM_RGB, hue 31 deg; blended with the sky up to 45)."""
+    return _hue_pixels(img, 28.0, 45.0)
+
+
+def _tail_pixels(img: np.ndarray) -> int:
+    """The tail's red-orange (TAIL_RGB, hue 20 deg)."""
+    return _hue_pixels(img, 15.0, 26.0)
 
 
 class _Lines:
@@ -298,6 +311,7 @@ def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
             # the canvas draws: sky, grid and creature, films included
             assert start.std() > 20.0
             assert _film_pixels(start) > 150
+            assert _tail_pixels(start) > 150
             # the controls: play/pause, a time slider (and playback speed)
             play = page.get_by_role("button", name="Play")
             assert play.is_visible()

@@ -687,8 +687,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
     if args.seconds is not None and not args.seconds > 0:
         raise UsageError(f"--seconds {args.seconds}: expected a positive number")
-    if not 0 <= args.port <= 65535:
-        raise UsageError(f"--port {args.port}: expected 0 to 65535")
+    if not 1 <= args.port <= 65535:
+        raise UsageError(f"--port {args.port}: expected 1 to 65535")
     source = Path(args.source)
     stage = _run_stage(source) if source.is_dir() else None
     if stage is not None and not args.config and (source / "config.toml").exists():
