@@ -740,7 +740,7 @@ def register_cli(subparsers, common) -> None:
         "view", help="watch a flight in the browser (viser): creature, films, tail, trail")
     p.add_argument("source", metavar="RUN_OR_GENOME",
                    help="genome JSON file, or a run folder (stage 1: choose generation and "
-                   "individual; stage 2: its brain flies --path)")
+                   "individual; stage 2: its brain flies its training path or --path)")
     p.add_argument("--brain", help="stage-2 brain file or run folder (needs --path)")
     p.add_argument("--path", help="path for --brain: built-in name or file")
     p.add_argument("--port", type=int, default=8080, help="port to serve on (default 8080)")
