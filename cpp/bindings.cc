@@ -112,6 +112,7 @@ nb::dict result_dict(const Result& r) {
     recd["qvel"] = to_numpy(rec.qvel, {rows, static_cast<size_t>(rec.nv)});
     recd["target"] = to_numpy(rec.target, {rows, static_cast<size_t>(rec.nu)});
     recd["energy"] = to_numpy(rec.energy, {rows});
+    recd["tail_pose"] = to_numpy(rec.tail_pose, {rows, 3});
     if (!rec.path_target.empty()) recd["path_target"] = to_numpy(rec.path_target, {rows, 3});
     if (!rec.outputs.empty())
       recd["outputs"] = to_numpy(rec.outputs, {rows, static_cast<size_t>(rec.n_out)});

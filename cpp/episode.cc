@@ -135,6 +135,7 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
   double speed_now = s.speed;
   auto record = [&]() {
     record_row(m, d, targets, &rec);
+    rec.tail_pose.insert(rec.tail_pose.end(), {tail_pose.bend, tail_pose.twist, tail_pose.spread});
     if (path) rec.path_target.insert(rec.path_target.end(), target.begin(), target.end());
     if (brain) rec.outputs.insert(rec.outputs.end(), bs.out.begin(), bs.out.end());
   };

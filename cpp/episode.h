@@ -81,6 +81,7 @@ struct Recording {
   int nq = 0, nv = 0, nu = 0, n_out = 0;
   std::vector<double> time, qpos, qvel, target, energy;
   std::vector<double> path_target, outputs;  // stage 2: target point (3), network outputs
+  std::vector<double> tail_pose;             // bend, twist, spread in force at each row
 };
 
 enum class Group { kSurvivor = 0, kHeadingFailure = 1, kBlowup = 2 };
