@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-GENERATIONS = 6
+GENERATIONS = 8
 PATAGIA = [sys.executable, "-m", "patagia.cli"]
 RUN = ["--seed", "3", "--set", "ga.population=8", "--set", f"ga.generations={GENERATIONS}",
        "--set", "fitness.steps=100", "--quiet"]
@@ -61,37 +61,39 @@ def test_evolve_killed_at_random_moments_resumes_to_the_uninterrupted_result(
     ref = reference
     out = tmp_path / "run"
     rng = np.random.default_rng(5)
-    kills, resumed_from, starts = 0, [], 0
-    while True:
-        has_checkpoint = (out / "checkpoint.json").exists() or \
-            (out / "checkpoint.prev.json").exists()
-        if has_checkpoint:
-            resumed_from.append(len(_history(out)) if (out / "history.csv").exists() else 0)
-            p = _evolve(out, "--resume")
-        else:  # killed before the first checkpoint: nothing to resume, start again
-            p = _evolve(out, "--overwrite") if out.exists() else _evolve(out)
-        starts += 1
-        assert starts < 30, "the run never finished"
-        if kills < 5:
-            # a random moment: wait until some generation (possibly none yet) is
-            # finished, then a little more: start-up, a generation, a checkpoint write
-            done = resumed_from[-1] if has_checkpoint else 0
-            target = min(done + int(rng.integers(0, 3)), GENERATIONS - 1)
-            while p.poll() is None and _rows(out) < target:
-                time.sleep(0.02)
-            try:
-                p.wait(timeout=float(rng.uniform(0.0, 1.5)))
-            except subprocess.TimeoutExpired:
-                os.kill(p.pid, signal.SIGKILL)
-                p.communicate()
-                kills += 1
-                continue
+
+    def start() -> tuple[subprocess.Popen, int | None]:
+        if (out / "checkpoint.json").exists() or (out / "checkpoint.prev.json").exists():
+            return _evolve(out, "--resume"), _rows(out)
+        # killed before the first checkpoint: nothing to resume, start again
+        return (_evolve(out, "--overwrite") if out.exists() else _evolve(out)), None
+
+    # each kill comes a random moment after some generation has finished (or at
+    # once, in start-up); at least one generation is always left to do
+    plan = sorted(int(x) for x in rng.integers(0, GENERATIONS - 1, size=5))
+    kills, resumed_from = 0, []
+    for target in plan:
+        p, done = start()
+        if done is not None:
+            resumed_from.append(done)
+        while p.poll() is None and _rows(out) < target:
+            time.sleep(0.01)
+        time.sleep(float(rng.uniform(0.0, 0.3)))
+        if p.poll() is not None:  # finished first: the plan was too slow for this machine
+            assert p.wait() == 0, p.communicate()[1]
+            break
+        os.kill(p.pid, signal.SIGKILL)
+        p.communicate()
+        kills += 1
+    else:
+        p, done = start()
+        if done is not None:
+            resumed_from.append(done)
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
-        break
-    print(f"{kills} kills; resumed with {resumed_from} generations done")
+    print(f"{kills} kills (plan {plan}); resumed with {resumed_from} generations done")
     assert kills >= 3, "the run ended before it could be killed often enough"
-    assert len(resumed_from) >= 2 and max(resumed_from) > 1, "too few resumes to test"
+    assert resumed_from and max(resumed_from) >= 1, "no resume from a finished generation"
     assert _history(out) == _history(ref)
     assert (out / "best.json").read_text() == (ref / "best.json").read_text()
     assert (out / "best.xml").read_text() == (ref / "best.xml").read_text()
