@@ -160,6 +160,19 @@ def test_fuzzed_config_toml_is_loaded_or_refused_with_config_error(data: st.Data
         loads_or_refuses(lambda: Config.load(f), ConfigError)
 
 
+@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError, reason=(
+    "Config.load reads with Path.read_text() and catches only OSError: a config file that "
+    "is not UTF-8 escapes as UnicodeDecodeError (CLI: traceback, exit 1) instead of "
+    "ConfigError"))
+@FAST
+@given(st.binary(max_size=48))
+def test_config_file_of_random_bytes_is_refused_with_config_error(data: bytes) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "c.toml"
+        f.write_bytes(b"[ga]\n" + data)
+        loads_or_refuses(lambda: Config.load(f), ConfigError)
+
+
 @FAST
 @given(st.lists(st.tuples(st.one_of(st.sampled_from(KEYS), st.text(max_size=12)),
                           st.sampled_from(["=", "", "=="]),
@@ -224,7 +237,23 @@ def test_mutated_brain_is_loaded_or_refused_with_brain_error(doc: Any) -> None:
         assert b.weights.shape == (b.layout.n_weights,)
 
 
+@FAST
+@given(st.binary(max_size=48))
+def test_brain_file_of_random_bytes_is_refused_with_brain_error(data: bytes) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "b.json"
+        f.write_bytes(data)
+        assert loads_or_refuses(lambda: Brain.load(f, CFG.genome), BrainError) is None
+
+
 # -------------------------------------------------------------- checkpoints
+@FAST
+@given(st.one_of(st.binary(max_size=48), json_values.map(lambda v: json.dumps(v).encode())))
+def test_run_folder_with_a_broken_meta_json_is_refused_with_run_dir_error(data: bytes) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        (Path(d) / "meta.json").write_bytes(data)
+        assert loads_or_refuses(lambda: RunDir.open(d, "stage1"), RunDirError) is None
+
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> tuple[bytes, dict]:
     run = RunDir.create(tmp_path_factory.mktemp("ckpt") / "run", "stage1", seed=1)
@@ -302,3 +331,56 @@ def test_cli_refused_evolve_overwrites_nothing(tmp_path: Path) -> None:
     assert after == damaged
     assert {p: b for p, (b, _) in before.items() if "checkpoint" not in p.name} == \
         {p: b for p, b in after.items() if "checkpoint" not in p.name}
+
+
+@pytest.fixture(scope="module")
+def finished_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A tiny finished stage-1 run and a tiny finished stage-2 run on its creature."""
+    d = tmp_path_factory.mktemp("runs")
+    tiny = ["--set", "ga.population=4", "--set", "ga.generations=1", "--set",
+            "fitness.steps=20", "--quiet"]
+    assert _patagia("evolve", "--out", "s1", *tiny, cwd=d).returncode == 0
+    done = _patagia("train", "--creature", "s1", "--path", "left", "--out", "s2", "--quiet",
+                    "--set", "stage2.population=4", "--set", "stage2.generations=1",
+                    "--set", "stage2.steps=20", cwd=d)
+    assert done.returncode == 0, done.stderr
+    return {"stage1": d / "s1", "stage2": d / "s2"}
+
+
+def _known(reason: str):
+    return pytest.mark.xfail(strict=True, reason=reason)
+
+
+@pytest.mark.parametrize("stage,name,damage", [
+    ("stage1", "meta.json", b"{\"format\": 3"),
+    ("stage1", "config.toml", b"[ga\npopulation = 4\n"),
+    pytest.param("stage1", "config.toml", b"\xff\xfe[ga]\n",
+                 marks=_known("Config.load: non-UTF-8 config.toml escapes as "
+                              "UnicodeDecodeError")),
+    ("stage1", "checkpoint.json", b"\x00" * 8),
+    ("stage2", "meta.json", b"[]"),
+    ("stage2", "checkpoint.json", b"{}"),
+    pytest.param("stage2", "train.json", None,
+                 marks=_known("stage2.train reads train.json unguarded on --resume: "
+                              "FileNotFoundError")),
+    pytest.param("stage2", "config.toml", b"\xff",
+                 marks=_known("stage2._read_toml catches OSError and TOMLDecodeError only: "
+                              "non-UTF-8 escapes as UnicodeDecodeError")),
+])
+def test_cli_resume_of_a_damaged_run_folder_exits_2_with_one_line(
+        finished_runs: dict[str, Path], tmp_path: Path, stage: str, name: str,
+        damage: bytes | None) -> None:
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(finished_runs[stage], run)
+    if damage is None:
+        (run / name).unlink()
+    else:
+        (run / name).write_bytes(damage)
+        if name == "checkpoint.json":
+            (run / "checkpoint.prev.json").unlink(missing_ok=True)
+    more = ["--set", "ga.generations=3"] if stage == "stage1" else []
+    command = "evolve" if stage == "stage1" else "train"
+    _one_line_exit_2(_patagia(command, "--out", "run", "--resume", "--quiet", *more,
+                              cwd=tmp_path))
