@@ -160,10 +160,6 @@ def test_fuzzed_config_toml_is_loaded_or_refused_with_config_error(data: st.Data
         loads_or_refuses(lambda: Config.load(f), ConfigError)
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError, reason=(
-    "Config.load reads with Path.read_text() and catches only OSError: a config file that "
-    "is not UTF-8 escapes as UnicodeDecodeError (CLI: traceback, exit 1) instead of "
-    "ConfigError"))
 @FAST
 @given(st.binary(max_size=48))
 def test_config_file_of_random_bytes_is_refused_with_config_error(data: bytes) -> None:
@@ -263,9 +259,6 @@ def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> tuple[bytes, dict]:
     return run.checkpoint_path.read_bytes(), load_checkpoint(run.checkpoint_path, "stage1")
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError, reason=(
-    "rundir.load_checkpoint reads with Path.read_text() and catches only OSError: a flipped "
-    "high bit (invalid UTF-8) escapes as UnicodeDecodeError instead of RunDirError"))
 @settings(FAST, max_examples=300)
 @given(data=st.data())
 def test_bit_flipped_or_truncated_checkpoint_is_refused_with_run_dir_error(
@@ -347,25 +340,16 @@ def finished_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"stage1": d / "s1", "stage2": d / "s2"}
 
 
-def _known(reason: str):
-    return pytest.mark.xfail(strict=True, reason=reason)
-
-
 @pytest.mark.parametrize("stage,name,damage", [
     ("stage1", "meta.json", b"{\"format\": 3"),
     ("stage1", "config.toml", b"[ga\npopulation = 4\n"),
-    pytest.param("stage1", "config.toml", b"\xff\xfe[ga]\n",
-                 marks=_known("Config.load: non-UTF-8 config.toml escapes as "
-                              "UnicodeDecodeError")),
+    ("stage1", "config.toml", b"\xff\xfe[ga]\n"),
     ("stage1", "checkpoint.json", b"\x00" * 8),
     ("stage2", "meta.json", b"[]"),
     ("stage2", "checkpoint.json", b"{}"),
-    pytest.param("stage2", "train.json", None,
-                 marks=_known("stage2.train reads train.json unguarded on --resume: "
-                              "FileNotFoundError")),
-    pytest.param("stage2", "config.toml", b"\xff",
-                 marks=_known("stage2._read_toml catches OSError and TOMLDecodeError only: "
-                              "non-UTF-8 escapes as UnicodeDecodeError")),
+    ("stage2", "train.json", None),
+    ("stage2", "train.json", b"[1, 2]"),
+    ("stage2", "config.toml", b"\xff"),
 ])
 def test_cli_resume_of_a_damaged_run_folder_exits_2_with_one_line(
         finished_runs: dict[str, Path], tmp_path: Path, stage: str, name: str,

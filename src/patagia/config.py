@@ -211,6 +211,8 @@ class Config:
             text = p.read_text()
         except OSError as e:
             raise ConfigError(f"cannot read config {p}: {e.strerror or e}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"config {p} is not UTF-8 text") from None
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:

@@ -192,6 +192,8 @@ def load_checkpoint(path: Path, stage: str) -> dict[str, Any]:
         text = path.read_text()
     except OSError as e:
         raise RunDirError(f"checkpoint {path} is unreadable: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise RunDirError(f"checkpoint {path} is corrupted (not UTF-8 text)") from None
     try:
         doc = json.loads(text)
     except ValueError:

@@ -167,7 +167,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
             print(f"patagia: warning: {w}; using the previous checkpoint")
         cfg = Config.from_dict(_read_toml(run.path / "config.toml"))
         st = cfg.stage2
-        meta = json.loads((run.path / "train.json").read_text())
+        meta = _read_train_meta(run.path / "train.json")
         genome = Genome.from_dict(meta["genome"], cfg.genome)
         paths_spec, seed = meta["paths"], meta["seed"]
         if "path" in meta:  # the training path as it was when the run started
@@ -292,8 +292,23 @@ def _read_toml(path: FilePath) -> dict:
 
     try:
         return tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
         raise RunDirError(f"{path} is unreadable: {e}") from None
+
+
+def _read_train_meta(path: FilePath) -> dict:
+    """train.json: the creature, the training paths and the seed of a stage-2 run."""
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunDirError(f"{path.parent} is not a stage-2 run folder (no train.json)") from None
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise RunDirError(f"{path} is unreadable: {e}") from None
+    if not isinstance(meta, dict) or not {"genome", "paths", "seed"} <= meta.keys():
+        raise RunDirError(f"{path}: expected an object with genome, paths and seed")
+    if not isinstance(meta["seed"], int) or not isinstance(meta["paths"], str):
+        raise RunDirError(f"{path}: seed must be an integer and paths a string")
+    return meta
 
 
 class _Progress:
