@@ -260,23 +260,13 @@ def run_bench(quick: bool = False) -> dict[str, object]:
     best = {k: min(v) * 1e6 for k, v in wall.items()}
     best_cpu = {k: min(v) * 1e6 for k, v in cpu.items()}
 
-    batch = [develop(random_genome(np.random.default_rng(100 + i), cfg.genome,
-                                   segments=SEGMENTS), cfg) for i in range(sz.batch)]
-    batch_settings = episode_settings(cfg, steps=sz.batch_steps)
+    threads = thread_scaling(cfg, sz.batch, sz.batch_steps, sz.batch_repeats)
     batch_inputs = inputs[:sz.batch_steps * nsub]
-    runs = {"t1": lambda: fly(batch, batch_settings, threads=1),
-            "t2": lambda: fly(batch, batch_settings, threads=2),
-            "r1": _rollout_batch(creature, cfg, batch_inputs, sz.batch, 1),
-            "r2": _rollout_batch(creature, cfg, batch_inputs, sz.batch, 2)}
-    bw: dict[str, list[float]] = {k: [] for k in runs}
-    bc: dict[str, list[float]] = {k: [] for k in runs}
+    ro = {n: _rollout_batch(creature, cfg, batch_inputs, sz.batch, n) for n in (1, 2)}
+    rw: dict[int, list[float]] = {1: [], 2: []}
     for _ in range(sz.batch_repeats):
-        for name, fn in runs.items():
-            w, c = _timed(fn, process=True)
-            bw[name].append(w)
-            bc[name].append(c)
-    i2 = int(np.argmin(bw["t2"]))
-    ended = [r.end_reason for r in fly(batch, batch_settings, threads=2)]
+        for n, fn in ro.items():
+            rw[n].append(_timed(fn)[0])
     full_length = cfg.fitness.steps  # 500 control steps: 25 s flights
     m = creature.model
 
@@ -309,16 +299,11 @@ def run_bench(quick: bool = False) -> dict[str, object]:
         "full_over_bare_cpu": best_cpu["full"] / best_cpu["replay"],
         "python_cpu_us_per_substep": best_cpu["python"],
         "cpp_over_python_cpu": best_cpu["python"] / best_cpu["full"],
-        "threads2_over_1": min(bw["t1"]) / min(bw["t2"]),
-        # CPU time the process got per wall second while flying on 2 threads:
-        # near 2 when both cores were free, near 1 when other load took one
-        "threads2_cores_obtained": bc["t2"][i2] / bw["t2"][i2],
-        "threads2_cpu_over_1": min(bc["t2"]) / min(bc["t1"]),  # extra work from threading
-        "rollout_threads2_over_1": min(bw["r1"]) / min(bw["r2"]),
-        "batch": f"{sz.batch} episodes of {sz.batch_steps} steps, best of {sz.batch_repeats}; "
-                 f"ends: {', '.join(sorted(set(ended)))}",
+        **{k: v for k, v in threads.items() if k != "repeats"},
+        "rollout_threads2_over_1": min(rw[1]) / min(rw[2]),
         # 25 s flights: scaled by flight length when quick mode flies shorter ones
-        "episodes_per_second": sz.batch / min(bw["t2"]) * sz.batch_steps / full_length,
+        "episodes_per_second": sz.batch / threads["best_2_threads_s"] * sz.batch_steps
+        / full_length,
     }
     report.update(_memory(sz.memory_steps))
     report["memory_batch"] = f"200 random genomes developed and flown for {sz.memory_steps} " \
@@ -330,6 +315,35 @@ def run_bench(quick: bool = False) -> dict[str, object]:
         f"{k} {op} {v:g}" for k, (op, v) in TARGETS.items()
         if not _meets(float(report[k]), op, v)]  # type: ignore[arg-type]
     return report
+
+
+def thread_scaling(cfg: Config, batch: int = 16, steps: int = 500,
+                   repeats: int = 5) -> dict[str, object]:
+    """`batch` different creatures flown by run_batch on 1 and then 2 threads,
+    `repeats` times; wall and process CPU seconds of each run."""
+    creatures = [develop(random_genome(np.random.default_rng(100 + i), cfg.genome,
+                                       segments=SEGMENTS), cfg) for i in range(batch)]
+    settings = episode_settings(cfg, steps=steps)
+    rows = []
+    for _ in range(repeats):
+        w1, c1 = _timed(lambda: fly(creatures, settings, threads=1), process=True)
+        w2, c2 = _timed(lambda: fly(creatures, settings, threads=2), process=True)
+        # cores: CPU time the process got per wall second on 2 threads (near 2
+        # when both cores were free, near 1 when other load took one)
+        rows.append({"wall_1": w1, "wall_2": w2, "cpu_1": c1, "cpu_2": c2,
+                     "cores_2": c2 / w2, "load": round(os.getloadavg()[0], 2)})
+    ended = sorted({r.end_reason for r in fly(creatures, settings, threads=2)})
+    best = max(rows, key=lambda r: r["cores_2"])
+    return {
+        "threads2_over_1": min(r["wall_1"] for r in rows) / min(r["wall_2"] for r in rows),
+        "threads2_cores_obtained": best["cores_2"],
+        # the same work on 2 threads over 1, in CPU time: above 1 if threading adds work
+        "threads2_cpu_over_1": min(r["cpu_2"] for r in rows) / min(r["cpu_1"] for r in rows),
+        "best_2_threads_s": min(r["wall_2"] for r in rows),
+        "batch": f"{batch} episodes of {steps} steps, best of {repeats}; ends: "
+                 f"{', '.join(ended)}",
+        "repeats": rows,
+    }
 
 
 def _meets(x: float, op: str, v: float) -> bool:
