@@ -140,3 +140,210 @@ def test_plot_reads_a_real_stage1_run_folder(tmp_path):
         _is_picture(out / f"{n}.png")
     h = plots.read_history(run / "history.csv")
     assert list(h["generation"]) == [0.0, 1.0]
+
+
+# ------------------------------------------------------------------ stage 2
+TRAIN = ["--quiet", "--workers", "1", "--set", "stage2.population=6",
+         "--set", "stage2.generations=2", "--set", "stage2.steps=80"]
+STAGE2_NAMES = sorted(f"{n}.png" for n in
+                      plots.FIGURES + plots.BRAIN_FIGURES + plots.STAGE2_RUN_FIGURES)
+
+
+@pytest.fixture(scope="module")
+def stage2_genome(tmp_path_factory):
+    cfg = Config()
+    f = tmp_path_factory.mktemp("s2genome") / "g4.json"
+    f.write_text(random_genome(np.random.default_rng(3), cfg.genome, segments=4).to_json())
+    return f
+
+
+@pytest.fixture(scope="module")
+def stage2_run(tmp_path_factory, stage2_genome):
+    """A real, tiny `patagia train` run on the left turn."""
+    run = tmp_path_factory.mktemp("s2") / "run"
+    assert main(["train", "--creature", str(stage2_genome), "--path", "left", "--out",
+                 str(run), *TRAIN]) == 0
+    return run
+
+
+def _flown(run, path_name: str = "left", steps: int = 80):
+    from patagia.paths import builtin
+    from patagia.stage2 import load_brain
+
+    cfg = Config.load(run / "config.toml")
+    brain = load_brain(str(run), cfg)
+    creature = develop(brain.genome, cfg)
+    path = builtin(path_name, cfg.stage2.path_glide_ratio)
+    return cfg, creature, path, plots.fly_brain(creature, cfg, brain, path, steps)
+
+
+def test_plot_writes_every_figure_for_a_real_stage2_run_folder(stage2_run, capsys):
+    assert main(["plot", str(stage2_run)]) == 0
+    out = stage2_run / "plots"
+    assert sorted(p.name for p in out.iterdir()) == STAGE2_NAMES
+    for p in out.iterdir():
+        _is_picture(p)
+    assert capsys.readouterr().out.count("wrote ") == len(STAGE2_NAMES)
+
+
+def test_plot_with_brain_and_path_for_a_genome(stage2_run, stage2_genome, tmp_path):
+    # a brain file on another path: the creature's and the flight's figures
+    out = tmp_path / "file"
+    assert main(["plot", str(stage2_genome), "--brain", str(stage2_run / "best.json"),
+                 "--path", "right", "--seconds", "2", "-o", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == \
+        sorted(f"{n}.png" for n in plots.FIGURES + plots.BRAIN_FIGURES)
+    for p in out.iterdir():
+        _is_picture(p)
+    # a stage-2 run folder as the brain: its training path and history too
+    out = tmp_path / "run"
+    assert main(["plot", str(stage2_genome), "--brain", str(stage2_run), "-o", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == STAGE2_NAMES
+
+
+def test_plot_with_brain_for_a_stage1_run_folder(tmp_path):
+    evo, trained = tmp_path / "evo", tmp_path / "s2"
+    assert main(["evolve", "--out", str(evo), "--quiet", "--set", "ga.population=4",
+                 "--set", "ga.generations=1", "--set", "fitness.steps=20"]) == 0
+    assert main(["train", "--creature", str(evo), "--path", "straight", "--out", str(trained),
+                 *TRAIN]) == 0
+    assert main(["plot", str(evo), "--brain", str(trained), "--path", "left"]) == 0
+    names = sorted(p.name for p in (evo / "plots").iterdir())
+    assert names == sorted(f"{n}.png" for n in plots.FIGURES + plots.RUN_FIGURES
+                           + plots.BRAIN_FIGURES + plots.STAGE2_RUN_FIGURES)
+    _is_picture(evo / "plots" / "outputs.png")
+
+
+@pytest.mark.parametrize("extra, word", [
+    (["--path", "left"], "--brain"),
+    (["--brain", "BRAIN"], "--path"),
+    (["--brain", "BRAIN", "--path", "nowhere"], "nowhere"),
+])
+def test_plot_brain_flags_that_do_not_fit_are_one_line_and_exit_2(
+        stage2_run, genome_file, stage2_genome, tmp_path, capsys, extra, word):
+    extra = [str(stage2_run / "best.json") if x == "BRAIN" else x for x in extra]
+    assert main(["plot", str(stage2_genome), "-o", str(tmp_path / "o"), *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and word in err[0]
+
+
+def test_plot_refuses_a_brain_of_another_creature(stage2_run, genome_file, tmp_path, capsys):
+    assert main(["plot", str(genome_file), "--brain", str(stage2_run), "--path", "left",
+                 "-o", str(tmp_path / "o")]) == 2
+    assert "another creature" in capsys.readouterr().err
+
+
+def test_outputs_figure_draws_the_recorded_outputs_targets_and_tail_pose(stage2_run):
+    cfg, creature, _, result = _flown(stage2_run)
+    rec = result.recording
+    fig = plots.outputs_figure(creature, result)
+    ax_s, ax_p, ax_q, ax_t = fig.axes[:4]
+    dofs = plots.output_dofs(creature)
+    assert [creature.joint_names[a] for a in dofs] == ["L0_theta", "R0_theta", "L0_psi",
+                                                        "R0_psi"]
+    assert len(rec["time"]) == 81  # 4 s: shorter than the window, all of it is shown
+    for k, a in enumerate(dofs):
+        np.testing.assert_allclose(ax_s.get_lines()[k].get_ydata(), rec["outputs"][:, 2 * a])
+        np.testing.assert_allclose(ax_p.get_lines()[k].get_ydata(),
+                                   rec["outputs"][:, 2 * a + 1])
+        np.testing.assert_allclose(ax_q.get_lines()[k].get_ydata(),
+                                   np.degrees(rec["target"][:, a]))
+    for k in range(3):
+        np.testing.assert_allclose(ax_t.get_lines()[k].get_ydata(),
+                                   np.degrees(rec["tail_pose"][:, k]))
+    # the network moves the tail: the recorded pose leaves the genome's neutral one
+    tail = creature.genome.tail
+    np.testing.assert_allclose(rec["tail_pose"][0], [tail.bend, 0.0, tail.spread])
+    assert np.ptp(rec["tail_pose"][:, 1]) > 0
+    assert np.any(rec["outputs"][1:, 2 * dofs[0]] != 0)
+
+
+def test_output_window_is_where_the_shown_outputs_change():
+    time = np.arange(0.0, 30.01, 0.05)
+    outputs = np.zeros((len(time), 6))
+    outputs[1:, 0] = 0.1                       # the first output: no change
+    wiggle = (time >= 20) & (time < 23)
+    outputs[wiggle, 0] = np.sin(time[wiggle] * 9)
+    t0, t1 = plots.output_window(time, outputs, [0], width=5.0)
+    assert t1 - t0 == pytest.approx(5.0)
+    assert t0 <= 20.0 and t1 >= 23.0 - 0.05
+    assert plots.output_window(time[:40], outputs[:40], [0], width=5.0) == (0.0, time[39])
+
+
+def test_brain_trajectory_draws_the_path_and_the_recorded_target(stage2_run):
+    cfg, _, path, result = _flown(stage2_run, "right", steps=60)
+    traj = plots.brain_trajectory(result, path, cfg)
+    rec = result.recording
+    np.testing.assert_array_equal(traj.target, rec["path_target"])
+    np.testing.assert_array_equal(traj.position, rec["qpos"][:, :3])
+    np.testing.assert_allclose(traj.path, path.world(cfg.sim.altitude))
+    fig = plots.trajectory_figure(traj)
+    top = fig.axes[0]
+    drawn = {ln.get_label(): ln for ln in top.get_lines()}
+    xy = np.column_stack([drawn["path"].get_xdata(), drawn["path"].get_ydata()])
+    xy = xy[np.isfinite(xy).all(axis=1)]
+    # the path as far as the box around the flight: on the path's first leg (y = 0)
+    assert len(xy) > 10 and np.abs(xy[:, 1]).max() < 1e-9
+    assert xy[:, 0].max() <= max(traj.position[:, 0].max(), traj.target[:, 0].max()) * 1.2
+    assert "path 'right'" in fig._suptitle.get_text()
+
+
+HISTORY2 = {"generation": np.arange(5.0),
+            "best": np.array([-500.0, -520, -530, -530, -560]),
+            "median": np.array([1e6 - 400, -480, -500, -510, -530]),
+            "mean": np.array([7e5, 1.6e5, -490, 3.3e5, -520]),
+            "survivors": np.array([2.0, 5, 6, 4, 6]),
+            "heading_failures": np.array([3.0, 1, 0, 1, 0]),
+            "blowups": np.array([1.0, 0, 0, 1, 0]),
+            "check_time": np.array([1.0, 2.5, 4, 4, 4]),
+            "best_completion": np.array([0.05, 0.06, 0.08, 0.08, 0.1])}
+
+
+def test_path_fitness_figure_scales_to_the_survivors_and_marks_penalties():
+    lo, hi = plots.path_fitness_range(HISTORY2, 1e5)
+    assert lo < -560 and -480 < hi < -400  # set by the best and unpenalised medians
+    fig = plots.path_fitness_figure(HISTORY2, population=6, episode=4.0)
+    ax, ax_c, ax_g = fig.axes[:3]
+    assert ax.get_ylim() == pytest.approx((lo, hi))
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    np.testing.assert_allclose(lines["best"].get_ydata(), HISTORY2["best"])
+    mean = lines["mean (penalties included)"].get_ydata()
+    assert np.isnan(mean[[0, 1, 3]]).all() and mean[2] == -490
+    # triangles on the top edge: the mean at generations 0, 1, 3, the median at 0
+    tri = [ln for ln in ax.get_lines() if ln.get_marker() == "^" and len(ln.get_xdata())]
+    assert sorted(tuple(ln.get_xdata()) for ln in tri) == [(0.0,), (0.0, 1.0, 3.0)]
+    # groups stacked per generation, adding up to the population
+    tops = np.zeros(5)
+    for bar in ax_g.patches:
+        tops[int(round(bar.get_x() + bar.get_width() / 2))] += bar.get_height()
+    np.testing.assert_allclose(tops, 6.0)
+    np.testing.assert_allclose(ax_c.get_lines()[0].get_ydata(), HISTORY2["check_time"])
+
+
+def test_stage2_run_trained_on_random_paths_flies_its_best_generations_path(
+        stage2_genome, tmp_path):
+    from patagia.stage2 import generation_paths
+
+    run = tmp_path / "rnd"
+    assert main(["train", "--creature", str(stage2_genome), "--paths", "random:2",
+                 "--out", str(run), *TRAIN]) == 0
+    cfg = Config.load(run / "config.toml")
+    best = plots.read_history(run / "history.csv")["best"]
+    g = len(best) - 1 - int(np.argmin(best[::-1]))
+    path = plots.trained_path(run, cfg)
+    np.testing.assert_array_equal(path.waypoints,
+                                  generation_paths("random:2", cfg, 0, g)[0].waypoints)
+    assert main(["plot", str(run), "--seconds", "1"]) == 0
+    assert sorted(p.name for p in (run / "plots").iterdir()) == STAGE2_NAMES
+
+
+def test_path_fitness_figure_of_a_run_whose_every_best_is_penalised():
+    h = {"generation": np.arange(3.0), "best": np.array([1e6 - 50, 1e6 - 80, 2e6 - 10]),
+         "mean": np.array([1.5e6, 1.6e6, 2e6]), "median": np.array([1.4e6, 1.5e6, 2e6])}
+    assert plots.path_fitness_range(h, 1e5) is None
+    fig = plots.path_fitness_figure(h)
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log"
+    np.testing.assert_allclose(ax.get_lines()[0].get_ydata(), h["best"])
+    lo, hi = ax.get_ylim()
+    assert lo <= h["best"].min() and hi >= h["mean"].max()

@@ -361,23 +361,47 @@ def test_the_moving_tail_drawn_at_rest_matches_the_tail_mesh(creature, flight):
     assert moved.sum() < 0.25 * tail_px.sum()  # the triangles cover the mesh's pixels
 
 
-def test_tail_poses_follow_the_brain_outputs_within_the_genome_ranges(creature, cfg):
-    from patagia.episode import episode_settings
+def test_a_brain_flight_draws_the_recorded_tail_pose(creature, cfg, brain_file):
+    """The tail drawn at each row is the pose the C++ loop flew with there."""
+    from patagia.episode import episode_settings, fly
+    from patagia.paths import builtin
+    from patagia.stage2 import load_brain
 
-    s = episode_settings(cfg)
-    nu = creature.model.nu
-    out = np.zeros((3, 2 * nu + 4))
-    out[1, 2 * nu:2 * nu + 3] = [1.0, 1.0, 1.0]
-    out[2, 2 * nu:2 * nu + 3] = [-1.0, -0.5, -1.0]
-    poses = render.tail_poses(creature, s, out)
+    brain = load_brain(str(brain_file), cfg)
+    path = builtin("left", cfg.stage2.path_glide_ratio)
+    flight = render.fly_for_render(creature, cfg, 30, brain=brain, path=path)
+    s = episode_settings(cfg, steps=30, record=True)
+    s.check_time, s.abort_on_heading_failure = 30 * cfg.sim.control_dt, False
+    st = cfg.stage2
+    rec = fly([creature], s, 1, [brain.layout.core(brain.weights)],
+              [path.core(cfg.sim.altitude, st.lookahead, st.target_time,
+                         st.target_min)])[0].recording
+    np.testing.assert_array_equal(flight.tail, rec["tail_pose"])
     tail = creature.genome.tail
-    np.testing.assert_allclose(poses[0], [tail.bend, 0.0, tail.spread])
-    np.testing.assert_allclose(poses[1], [s.tail_bend_max, s.tail_twist_max,
-                                          min(tail.spread + 0.5 * (s.tail_spread_max
-                                                                   - s.tail_spread_min),
-                                              s.tail_spread_max)])
-    assert poses[2, 0] == pytest.approx(max(tail.bend - s.tail_bend_max, s.tail_bend_min))
-    assert poses[2, 1] == pytest.approx(-0.5 * s.tail_twist_max)
+    np.testing.assert_allclose(flight.tail[0], [tail.bend, 0.0, tail.spread])  # before any output
+    assert np.ptp(flight.tail[:, 0]) > 0 and np.ptp(flight.tail[:, 1]) > 0  # the brain moves it
+    r = cfg.genome
+    assert np.all((flight.tail[:, 0] >= r.tail_bend[0]) & (flight.tail[:, 0] <= r.tail_bend[1]))
+    assert np.all((flight.tail[:, 2] >= r.tail_spread[0])
+                  & (flight.tail[:, 2] <= r.tail_spread[1]))
+    _, pose = render.frame_extras(flight, 0.5)
+    np.testing.assert_array_equal(pose, flight.tail[flight.row(0.5)])
+
+
+def test_tail_frame_is_a_right_handed_frame_with_the_core_tail_normal(creature):
+    from patagia.develop import tail_frame
+
+    for bend, twist in ((0.0, 0.0), (0.3, 0.0), (-0.4, 0.5), (0.2, -1.0)):
+        f = tail_frame(bend, twist)
+        np.testing.assert_allclose(f.T @ f, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(np.cross(f[:, 0], f[:, 1]), f[:, 2], atol=1e-12)
+        np.testing.assert_allclose(f[:, 0], [-math.cos(bend), 0.0, -math.sin(bend)],
+                                   atol=1e-12)
+        np.testing.assert_allclose(f[:, 2], creature.core.tail_patches(bend, twist, 1.0)
+                                   ["normal"][0], atol=1e-12)
+    # untwisted at zero bend: the fan lies in the x-y plane, midline back, side to -y
+    np.testing.assert_allclose(tail_frame(0.0, 0.0), [[-1, 0, 0], [0, -1, 0], [0, 0, 1]],
+                               atol=1e-12)
 
 
 def test_render_with_a_brain_draws_its_path_and_target(genome_file, brain_file, tmp_path):

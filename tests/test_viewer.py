@@ -59,6 +59,9 @@ def test_frames_are_mujoco_kinematics_of_the_recorded_qpos(creature, flight):
         np.testing.assert_allclose(flight.com[k], data.xipos[1], atol=1e-12)
     # the flight moves: +x at about the start speed
     assert flight.com[-1, 0] - flight.com[0, 0] == pytest.approx(50.0 * 2.0, rel=0.2)
+    # without a brain the tail holds the genome's pose all along
+    t = creature.genome.tail
+    np.testing.assert_array_equal(flight.tail, np.tile([t.bend, 0.0, t.spread], (41, 1)))
 
 
 def test_nested_body_frames_recompose_the_world_poses(creature, flight):
@@ -124,6 +127,8 @@ def test_brain_flight_carries_path_target_and_tail_pose(creature, cfg):
     o = rec["outputs"][5, 2 * creature.model.nu:]
     assert f.tail[5, 1] == pytest.approx(o[1] * max(map(abs, r.tail_twist)))
     assert np.ptp(f.tail[:, 0]) > 0  # it moves
+    # what is shown is the pose the C++ loop recorded, row by row
+    np.testing.assert_array_equal(f.tail, rec["tail_pose"][:f.frames])
 
 
 def test_scene_handles_follow_the_shown_frame(creature, cfg):

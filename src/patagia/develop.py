@@ -35,6 +35,20 @@ def _rz(a: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
+def tail_frame(bend: float, twist: float) -> np.ndarray:
+    """The tail fan's frame in the fuselage frame, (3, 3) with columns midline,
+    side, normal: the geometry of cpp/aero.cc tail_patches. The midline
+    (-cos b, 0, -sin b) points backward (positive bend lowers the trailing
+    edge), the normal starts at (-sin b, 0, cos b) and twist turns it about
+    the midline; side = normal x midline, so midline x side = normal."""
+    cb, sb = np.cos(bend), np.sin(bend)
+    mid = np.array([-cb, 0.0, -sb])
+    n0 = np.array([-sb, 0.0, cb])
+    normal = np.cos(twist) * n0 + np.sin(twist) * np.cross(mid, n0)
+    side = np.cross(normal, mid)
+    return np.column_stack([mid, side, normal])
+
+
 def _quat(rot: np.ndarray) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot).reshape(9))

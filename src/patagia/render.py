@@ -145,24 +145,22 @@ def _prism(tri: np.ndarray, thickness: float) -> np.ndarray:
 def tail_fan(creature: Creature, bend: float | None = None, twist: float = 0.0,
              spread: float | None = None, slices: int | None = None) -> np.ndarray:
     """The tail as `slices` triangles (slices, 3, 3) in the fuselage frame:
-    a fan of the genome's radius at creature.tail_vertex, with the geometry of
-    cpp/aero.cc tail_patches (midline (-cos b, 0, -sin b), twist about it)."""
+    a fan of the genome's radius at creature.tail_vertex in the frame of
+    develop.tail_frame (the geometry of cpp/aero.cc tail_patches)."""
+    from .develop import tail_frame
+
     tail = creature.genome.tail
     bend = tail.bend if bend is None else bend
     spread = tail.spread if spread is None else spread
     if not (tail.radius > 0 and spread > 0):
         return np.zeros((0, 3, 3))
-    cb, sb = math.cos(bend), math.sin(bend)
-    mid = np.array([-cb, 0.0, -sb])
-    n0 = np.array([-sb, 0.0, cb])
-    normal = math.cos(twist) * n0 + math.sin(twist) * np.cross(mid, n0)
-    side = np.cross(normal, mid)
+    mid, side, _ = tail_frame(bend, twist).T
     n = slices or max(4, math.ceil(spread / math.radians(7.5)))
     phi = np.linspace(-spread / 2, spread / 2, n + 1)
     arc = creature.tail_vertex + tail.radius * (np.cos(phi)[:, None] * mid
                                                 + np.sin(phi)[:, None] * side)
     v = np.broadcast_to(creature.tail_vertex, (n, 3))
-    # vertex, arc[i], arc[i+1]: right-hand normal along `normal` (mid x side = normal)
+    # vertex, arc[i], arc[i+1]: right-hand normal along the frame's normal (mid x side)
     return np.stack([v, arc[:-1], arc[1:]], axis=1)
 
 
@@ -534,21 +532,6 @@ class Flight:
                            len(self.time) - 1))
 
 
-def tail_poses(creature: Creature, settings: Any, outputs: np.ndarray) -> np.ndarray:
-    """Tail pose of each recorded row from the brain's outputs (the formula of
-    cpp/episode.cc: outputs 2N..2N+2 move bend, twist and spread). Row r holds
-    the outputs that drove the step ending at r; row 0 (zeros) is neutral."""
-    tail = creature.genome.tail
-    o = np.asarray(outputs)[:, 2 * creature.model.nu:2 * creature.model.nu + 3]
-    bend = np.clip(tail.bend + o[:, 0] * settings.tail_bend_max, settings.tail_bend_min,
-                   settings.tail_bend_max)
-    twist = o[:, 1] * settings.tail_twist_max
-    half = 0.5 * (settings.tail_spread_max - settings.tail_spread_min)
-    spread = np.clip(tail.spread + o[:, 2] * half, settings.tail_spread_min,
-                     settings.tail_spread_max)
-    return np.column_stack([bend, twist, spread])
-
-
 def fly_for_render(creature: Creature, cfg: Config, steps: int, brain: Any = None,
                    path: Any = None) -> Flight:
     """Fly and record; with a stage-2 `brain` (patagia.brain.Brain) on `path`
@@ -573,7 +556,7 @@ def fly_for_render(creature: Creature, cfg: Config, steps: int, brain: Any = Non
     if brain is not None:
         flight.path = path.world(cfg.sim.altitude)
         flight.target = np.asarray(rec["path_target"])
-        flight.tail = tail_poses(creature, settings, rec["outputs"])
+        flight.tail = np.asarray(rec["tail_pose"])  # in force at each row (cpp/episode.cc)
     return flight
 
 

@@ -114,19 +114,7 @@ def fly_recorded(creature: Creature, cfg: Config, steps: int, brain: Brain | Non
         pos[k] = data.xpos
         quat[k] = data.xquat
         com[k] = data.xipos[creature.fuselage_body]
-    g = creature.genome
-    tail = np.tile([g.tail.bend, 0.0, g.tail.spread], (n, 1))
-    if brain is not None and "outputs" in rec:
-        # row k holds the outputs computed during step k-1: the tail pose
-        # that step flew with (cpp/episode.cc); row 0 is the genome's pose
-        o = np.asarray(rec["outputs"])[:n, 2 * model.nu:2 * model.nu + 3]
-        r = cfg.genome
-        tail[:, 0] = np.clip(g.tail.bend + o[:, 0] * r.tail_bend[1], *r.tail_bend)
-        tail[:, 1] = o[:, 1] * max(abs(r.tail_twist[0]), abs(r.tail_twist[1]))
-        tail[:, 2] = np.clip(g.tail.spread + o[:, 2] * 0.5 * (r.tail_spread[1] -
-                                                               r.tail_spread[0]),
-                             *r.tail_spread)
-        tail[0] = [g.tail.bend, 0.0, g.tail.spread]
+    tail = np.asarray(rec["tail_pose"])[:n].copy()  # in force at each row (cpp/episode.cc)
     speed = np.linalg.norm(np.asarray(rec["qvel"])[:n, :3], axis=1)
     target = np.asarray(rec["path_target"])[:n].copy() if "path_target" in rec else None
     return Flight(time=np.asarray(rec["time"])[:n].copy(), body_pos=pos, body_quat=quat,
@@ -212,21 +200,10 @@ def local_poses(parent: np.ndarray, pos: np.ndarray,
     return lpos, lquat
 
 
-def tail_rotation(bend: float, twist: float) -> np.ndarray:
-    """Tail frame in the fuselage frame: columns midline, side, normal (the
-    geometry of cpp/aero.cc tail_patches: midline (-cos b, 0, -sin b), twist
-    about the midline)."""
-    cb, sb = math.cos(bend), math.sin(bend)
-    mid = np.array([-cb, 0.0, -sb])
-    n0 = np.array([-sb, 0.0, cb])
-    normal = math.cos(twist) * n0 + math.sin(twist) * np.cross(mid, n0)
-    side = np.cross(normal, mid)
-    return np.column_stack([mid, side, normal])
-
-
 def tail_fan_local(radius: float, spread: float,
                    slices: int = TAIL_SLICES) -> tuple[np.ndarray, np.ndarray]:
-    """The tail fan in its own frame (vertex at the origin, midline x, normal z)."""
+    """The tail fan in its own frame (vertex at the origin, midline x, normal z;
+    develop.tail_frame turns it into the fuselage frame)."""
     phi = np.linspace(-spread / 2, spread / 2, slices + 1)
     verts = np.vstack([np.zeros(3), np.column_stack(
         [radius * np.cos(phi), radius * np.sin(phi), np.zeros_like(phi)])])
@@ -237,8 +214,10 @@ def tail_fan_local(radius: float, spread: float,
 def tail_triangles(creature: Creature, bend: float, twist: float, spread: float,
                    slices: int = TAIL_SLICES) -> np.ndarray:
     """The tail as (slices, 3, 3) triangles in the fuselage frame."""
+    from .develop import tail_frame
+
     verts, faces = tail_fan_local(creature.genome.tail.radius, spread, slices)
-    world = creature.tail_vertex + verts @ tail_rotation(bend, twist).T
+    world = creature.tail_vertex + verts @ tail_frame(bend, twist).T
     return world[faces]
 
 
@@ -560,6 +539,8 @@ class Viewer:
 
     def show(self, frame: int) -> None:
         """Put the scene at `frame`: move body frames, trail and target."""
+        from .develop import tail_frame
+
         f = self.flight
         if f is None or frame == self.shown:
             return
@@ -575,7 +556,7 @@ class Viewer:
                 h.wxyz = self.local_quat[frame, b]
             if self.tail_frame is not None:
                 bend, twist, spread = f.tail[frame]
-                self.tail_frame.wxyz = mat2quat(tail_rotation(bend, twist))
+                self.tail_frame.wxyz = mat2quat(tail_frame(bend, twist))
                 if abs(spread - self.tail_spread) > math.radians(1.0):
                     # only the spread changes the fan's shape (a brain's tail output)
                     self.tail_spread = float(spread)
