@@ -120,3 +120,15 @@ def test_genome_json_file_is_plain_json(tmp_path):
     data = json.loads(p.read_text())
     assert data["format"] == "patagia.genome" and data["version"] == 1
     assert Genome.load(p) == g
+
+
+def test_developed_model_flies_exactly_like_its_exported_mjcf(tmp_path):
+    """The armature is set after compiling: the compile-time constants must be
+    redone, or the exported MJCF's joint limits are softer or stiffer."""
+    cfg = Config()
+    g = random_genome(np.random.default_rng(11), segments=7)
+    c = develop(g, cfg)
+    m = mujoco.MjModel.from_xml_string(c.xml)
+    for name in ("dof_invweight0", "body_invweight0", "actuator_acc0", "dof_M0"):
+        np.testing.assert_allclose(getattr(m, name), getattr(c.model, name), rtol=1e-9,
+                                   err_msg=name)

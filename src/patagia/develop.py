@@ -162,6 +162,7 @@ def build_xml(genome: Genome, cfg: Config,
     lines = [
         '<mujoco model="patagia-creature">',
         '  <compiler angle="radian" autolimits="true"/>',
+        '  <size memory="1M"/>',  # a flight needs ~50 kB; the default arena is 15 MB
         f'  <option timestep="{cfg.sim.substep:.17g}" integrator="implicitfast" '
         f'gravity="0 0 {-cfg.sim.gravity:.17g}">',
         f'    {flags}',
@@ -249,6 +250,10 @@ def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> 
     model.actuator_biasprm[:, 1] = -kp
     model.actuator_biasprm[:, 2] = -kv
     model.dof_armature[model.jnt_dofadr[model.actuator_trnid[:, 0]]] = armature
+    # constants derived at compile time (dof_invweight0, which sets how soft
+    # the joint limits are, actuator_acc0, ...) depend on the armature: redo
+    # them so this model flies exactly like its exported MJCF
+    mujoco.mj_setConst(model, mujoco.MjData(model))
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in range(model.nu)]
     gains = {nm: (float(kp[a]), float(kv[a]), float(armature[a])) for a, nm in enumerate(names)}
     xml = build_xml(genome, cfg, gains=gains, energy=energy)
