@@ -5,18 +5,32 @@
 
 namespace patagia {
 
-// eq. 1: piecewise-cosine interpolation of `n` periodic control points
-// p[0..n-1] (p[n] = p[0]) at time t for a cycle of duration `cycle`.
-inline double controller(const double* p, int n, double cycle, double t) {
-  if (n <= 0 || !(cycle > 0.0)) return 0.0;
+// Where time t falls in a cycle of n control points: segment k and cos(phi).
+struct CyclePoint {
+  int k = 0;
+  double cos_phi = 1.0;
+};
+
+inline CyclePoint cycle_point(int n, double cycle, double t) {
   double tau = std::fmod(t, cycle);
   if (tau < 0.0) tau += cycle;
   const double x = n * tau / cycle;
   int k = static_cast<int>(x);
   if (k >= n) k = n - 1;
-  const double phi = (x - k) * 3.14159265358979323846;
-  const double a = p[k], b = p[(k + 1) % n];
-  return 0.5 * (a + b) + 0.5 * (a - b) * std::cos(phi);
+  return {k, std::cos((x - k) * 3.14159265358979323846)};
+}
+
+// eq. 1 at a known cycle point: p[0..n-1] periodic (p[n] = p[0]).
+inline double controller_at(const double* p, int n, CyclePoint c) {
+  const double a = p[c.k], b = p[(c.k + 1) % n];
+  return 0.5 * (a + b) + 0.5 * (a - b) * c.cos_phi;
+}
+
+// eq. 1: piecewise-cosine interpolation of `n` periodic control points
+// p[0..n-1] (p[n] = p[0]) at time t for a cycle of duration `cycle`.
+inline double controller(const double* p, int n, double cycle, double t) {
+  if (n <= 0 || !(cycle > 0.0)) return 0.0;
+  return controller_at(p, n, cycle_point(n, cycle, t));
 }
 
 }  // namespace patagia

@@ -111,6 +111,11 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
   if (std::fabs(m->opt.timestep * s.substeps - s.control_dt) > 1e-9 * s.control_dt)
     throw std::invalid_argument("model timestep * substeps must equal control_dt");
   const int nu = static_cast<int>(c.actuators.size());
+  const int n_points = nu ? static_cast<int>(c.actuators[0].points.size()) : 0;
+  for (const Actuator& a : c.actuators)
+    if (static_cast<int>(a.points.size()) != n_points || n_points < 1)
+      throw std::invalid_argument("every controller needs the same number (>= 1) of points");
+  if (!(c.cycle > 0.0)) throw std::invalid_argument("cycle duration must be positive");
   if (brain && (brain->n_out != 2 * nu + 4 || brain->n_in != 2 * nu + 13))
     throw std::invalid_argument("brain layout does not match the creature");
   mj_resetData(m, d);
@@ -205,12 +210,16 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
       }
       mj_step1(m, d);
       const double tau_cycle = time - cycle_start;
+      // every controller shares the cycle and the number of control points:
+      // find the cycle point once, per servo only where a phase warps time
+      const CyclePoint shared = cycle_point(n_points, bs.cycle, tau_cycle);
       for (int j = 0; j < nu; ++j) {
         const Actuator& a = c.actuators[j];
         const double q = d->qpos[a.qposadr], qd = d->qvel[a.dofadr];
         const double scale = bs.held[2 * j], phase = bs.held[2 * j + 1];
-        const double u = controller(a.points.data(), static_cast<int>(a.points.size()),
-                                    bs.cycle, time_warp(tau_cycle, phase, bs.cycle));
+        const CyclePoint at = phase == 0.0 ? shared
+            : cycle_point(n_points, bs.cycle, time_warp(tau_cycle, phase, bs.cycle));
+        const double u = controller_at(a.points.data(), n_points, at);
         targets[j] = (1.0 + scale) * a.amplitude * u;
         // torque limit inside the control law: move the target so the PD law
         // of the position servo yields exactly the clipped torque
