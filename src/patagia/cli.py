@@ -70,7 +70,7 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .develop import develop
-    from .episode import episode_settings, fly
+    from .episode import fly_one
 
     cfg = _config(args)
     if args.seconds is not None and not args.seconds > 0:
@@ -95,17 +95,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if record and Path(args.record).suffix.lower() not in (".csv", ".npz"):
         raise UsageError(f"--record {args.record}: expected a .csv or .npz file name")
     creature = develop(genome, cfg)
-    settings = episode_settings(cfg, steps=steps, record=record,
-                                aero=False if args.no_aero else None)
-    if brain is not None:
-        st = cfg.stage2
-        settings.check_time = steps * cfg.sim.control_dt  # report heading failures all along
-        settings.abort_on_heading_failure = False
-        result = fly([creature], settings, 1, [brain.layout.core(brain.weights)],
-                     [path.core(cfg.sim.altitude, st.lookahead, st.target_time,
-                                st.target_min)])[0]
-    else:
-        result = fly([creature], settings)[0]
+    result = fly_one(creature, cfg, steps, record=record, aero=False if args.no_aero else None,
+                     brain=brain, path=path)
     if result.error:
         print(f"patagia: simulation failed: {result.error}", file=sys.stderr)
         return 1

@@ -116,3 +116,23 @@ def _result(r: dict) -> Result:
         mean_path_distance=float(r["mean_path_distance"]),
         max_path_distance=float(r["max_path_distance"]), completion=float(r["completion"]),
     )
+
+
+def core_path(path, cfg: Config) -> _core.Path:
+    """The C++ path for a `paths.Path`, with the target-point settings of `cfg`."""
+    st = cfg.stage2
+    return path.core(cfg.sim.altitude, st.lookahead, st.target_time, st.target_min)
+
+
+def fly_one(creature: Creature, cfg: Config, steps: int, record: bool = False,
+            aero: bool | None = None, brain=None, path=None) -> Result:
+    """One flight as a user watches it (simulate, render, plot, view): with a
+    stage-2 `brain` (brain.Brain) on `path` (paths.Path), heading failures are
+    reported all along but never end the flight."""
+    settings = episode_settings(cfg, steps=steps, record=record, aero=aero)
+    if brain is None:
+        return fly([creature], settings)[0]
+    settings.check_time = steps * cfg.sim.control_dt
+    settings.abort_on_heading_failure = False
+    return fly([creature], settings, 1, [brain.layout.core(brain.weights)],
+               [core_path(path, cfg)])[0]

@@ -160,15 +160,10 @@ def fly_brain(creature: Creature, cfg: Config, brain: Brain, path: FlightPath,
               steps: int | None = None) -> Result:
     """The whole flight of `brain` on `path`, recorded, as `patagia simulate
     --brain --path` flies it: heading failures are reported, never aborted."""
-    from .episode import episode_settings, fly
+    from .episode import fly_one
 
-    st = cfg.stage2
-    steps = st.steps if steps is None else steps
-    settings = episode_settings(cfg, steps=steps, record=True)
-    settings.check_time = steps * cfg.sim.control_dt
-    settings.abort_on_heading_failure = False
-    result = fly([creature], settings, 1, [brain.layout.core(brain.weights)],
-                 [path.core(cfg.sim.altitude, st.lookahead, st.target_time, st.target_min)])[0]
+    steps = cfg.stage2.steps if steps is None else steps
+    result = fly_one(creature, cfg, steps, record=True, brain=brain, path=path)
     if result.error or result.recording is None:
         raise RuntimeError(f"simulation failed: {result.error or 'no recording'}")
     return result

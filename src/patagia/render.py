@@ -536,18 +536,9 @@ def fly_for_render(creature: Creature, cfg: Config, steps: int, brain: Any = Non
                    path: Any = None) -> Flight:
     """Fly and record; with a stage-2 `brain` (patagia.brain.Brain) on `path`
     (patagia.paths.Path) as `patagia simulate --brain --path` does."""
-    from .episode import episode_settings, fly
+    from .episode import fly_one
 
-    settings = episode_settings(cfg, steps=steps, record=True)
-    if brain is not None:
-        st = cfg.stage2
-        settings.check_time = steps * cfg.sim.control_dt
-        settings.abort_on_heading_failure = False
-        result = fly([creature], settings, 1, [brain.layout.core(brain.weights)],
-                     [path.core(cfg.sim.altitude, st.lookahead, st.target_time,
-                                st.target_min)])[0]
-    else:
-        result = fly([creature], settings)[0]
+    result = fly_one(creature, cfg, steps, record=True, brain=brain, path=path)
     if result.error or result.recording is None:
         raise RuntimeError(f"simulation failed: {result.error or 'no recording'}")
     rec = result.recording

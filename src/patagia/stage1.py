@@ -57,8 +57,9 @@ def needs_recording(cfg: Config) -> bool:
 def energy_term(recording: dict[str, np.ndarray], result: Any, cfg: Config) -> float:
     """Optional term (DESIGN.md §2.5): energy height z + v²/2g gained from the
     settling time to the end (a glider loses its sink rate × time, level flight
-    nothing), minus a soft penalty on servo power above the budget and on roll
-    or pitch beyond the attitude limit. A flight that ends before settling is
+    nothing; a flight that reaches the ground loses all of it), minus a soft
+    penalty on servo power above the budget and on roll or pitch beyond the
+    attitude limit. A flight that ends before settling is
     scored from its start."""
     s, g = cfg.stage1, cfg.sim.gravity
     t, qpos, qvel = recording["time"], recording["qpos"], recording["qvel"]
@@ -67,6 +68,10 @@ def energy_term(recording: dict[str, np.ndarray], result: Any, cfg: Config) -> f
     gained = float(height[-1] - height[start])
     if not math.isfinite(gained):  # a blow-up: all energy height counts as lost
         gained = -(cfg.sim.altitude + cfg.sim.speed ** 2 / (2.0 * g))
+    elif result.end_reason == "ground":
+        # reaching the ground loses all the energy height left: otherwise a fast
+        # dive, which turns height into speed until it hits, would look cheap
+        gained = -float(height[start])
     term = s.energy_weight * gained
     term -= s.power_weight * max(0.0, result.mean_power_per_kg - s.power_budget) * \
         result.time_aloft

@@ -100,20 +100,17 @@ class Trainer:
         self.layout = Layout.for_genome(genome, cfg.stage2.hidden_ratio)
         self.creature = develop(genome, cfg)
 
-    def core_path(self, path: Path):
-        s = self.cfg.stage2
-        return path.core(self.cfg.sim.altitude, s.lookahead, s.target_time, s.target_min)
 
     def evaluate(self, weights: list[np.ndarray], paths: list[Path], check_time: float,
                  steps: int | None = None, record: bool = False) -> tuple[Evaluation, list]:
-        from .episode import episode_settings, fly
+        from .episode import core_path, episode_settings, fly
 
         if self.evaluator is not None and not record:
             return self.evaluator.evaluate(weights, paths, check_time, steps), []
         settings = episode_settings(self.cfg, steps=steps or self.cfg.stage2.steps,
                                     record=record)
         settings.check_time = check_time
-        core_paths = [self.core_path(p) for p in paths]
+        core_paths = [core_path(p, self.cfg) for p in paths]
         brains = [self.layout.core(w) for w in weights]
         jobs_b, jobs_p = [], []
         for b in brains:

@@ -83,18 +83,9 @@ def fly_recorded(creature: Creature, cfg: Config, steps: int, brain: Brain | Non
     given) and precompute every frame's body poses with mujoco.mj_kinematics."""
     import mujoco
 
-    from .episode import episode_settings, fly
+    from .episode import fly_one
 
-    settings = episode_settings(cfg, steps=steps, record=True)
-    if brain is not None:
-        st = cfg.stage2
-        settings.check_time = steps * cfg.sim.control_dt  # watch the whole flight
-        settings.abort_on_heading_failure = False
-        result = fly([creature], settings, 1, [brain.layout.core(brain.weights)],
-                     [path.core(cfg.sim.altitude, st.lookahead, st.target_time,
-                                st.target_min)])[0]
-    else:
-        result = fly([creature], settings)[0]
+    result = fly_one(creature, cfg, steps, record=True, brain=brain, path=path)
     if result.error:
         raise ViewerError(f"simulation failed: {result.error}")
     rec = result.recording
