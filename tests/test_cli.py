@@ -88,3 +88,19 @@ def test_bad_input_is_one_line_and_exit_code_2(genome_file, tmp_path, args, need
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], p.stderr
+
+
+def test_simulate_a_run_folder_flies_its_best_with_the_runs_own_config(tmp_path):
+    """A run evolved with other physics settings is flown with them, so its
+    best creature scores what the run recorded."""
+    import csv
+
+    run_dir = tmp_path / "run"
+    run("evolve", "--out", str(run_dir), "--seed", "2", "--workers", "1",
+        "--set", "ga.population=6", "--set", "ga.generations=2", "--set", "fitness.steps=40",
+        "--set", "sim.substep=0.0025")
+    with open(run_dir / "history.csv") as f:
+        best = float(list(csv.DictReader(f))[-1]["best"])
+    out = json.loads(run("simulate", str(run_dir), "--json").stdout)
+    assert out["fitness"] == pytest.approx(best, rel=1e-12)
+    assert out["time_aloft"] == pytest.approx(40 * 0.05)

@@ -22,8 +22,14 @@ class UsageError(InputError):
 BAD_INPUT = (InputError,)
 
 
-def _config(args: argparse.Namespace) -> Config:
-    cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
+def _config(args: argparse.Namespace, source: str | None = None) -> Config:
+    """--config (or the defaults) with --set on top; for a run folder `source`
+    without --config, the run's own config.toml, so it flies as it evolved."""
+    own = Path(source) / "config.toml" if source else None
+    if own is not None and own.is_file() and not getattr(args, "config", None):
+        cfg = Config.load(own)
+    else:
+        cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
     cfg.apply_overrides(getattr(args, "set", None) or [])
     return cfg
 
@@ -59,7 +65,7 @@ def cmd_genome_random(args: argparse.Namespace) -> int:
 def cmd_export_mjcf(args: argparse.Namespace) -> int:
     from .develop import export_mjcf
 
-    cfg = _config(args)
+    cfg = _config(args, args.genome)
     xml = export_mjcf(load_creature_genome(args.genome, cfg), cfg)
     if args.output:
         Path(args.output).write_text(xml)
@@ -72,7 +78,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .develop import develop
     from .episode import fly_one
 
-    cfg = _config(args)
+    cfg = _config(args, args.genome)
     if args.seconds is not None and not args.seconds > 0:
         raise UsageError(f"--seconds {args.seconds}: expected a positive number")
     genome = load_creature_genome(args.genome, cfg)

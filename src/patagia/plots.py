@@ -527,17 +527,10 @@ def path_fitness_figure(history: dict[str, np.ndarray], population: int | None =
 
 # ----------------------------------------------------------------- command
 def run_config(source: str, args: argparse.Namespace) -> Config:
-    """The config of a run folder (its config.toml) unless --config is given;
-    --set overrides apply on top."""
+    """The config of a run folder (its config.toml) unless --config is given."""
     from .cli import _config
-    from .config import Config
 
-    toml = Path(source) / "config.toml"
-    if Path(source).is_dir() and toml.exists() and not getattr(args, "config", None):
-        cfg = Config.load(toml)
-        cfg.apply_overrides(getattr(args, "set", None) or [])
-        return cfg
-    return _config(args)
+    return _config(args, source)
 
 
 def run_stage(folder: Path) -> str | None:

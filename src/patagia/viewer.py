@@ -663,11 +663,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         raise UsageError(f"--port {args.port}: expected 1 to 65535")
     source = Path(args.source)
     stage = _run_stage(source) if source.is_dir() else None
-    if stage is not None and not args.config and (source / "config.toml").exists():
-        cfg = Config.load(source / "config.toml")  # the run's own settings
-        cfg.apply_overrides(args.set or [])
-    else:
-        cfg = _config(args)
+    cfg = _config(args, str(source) if stage is not None else None)
     brain = path = choices = None
     brain_source, path_spec = args.brain, args.path
     if stage == "stage2":  # a stage-2 run folder: its brain flies its creature
