@@ -51,6 +51,28 @@ def load_creature_genome(source: str, cfg: Config) -> Genome:
     return Genome.load(p, cfg.genome)
 
 
+def flight_request(args: argparse.Namespace, cfg: Config):
+    """(genome, brain, path, steps) of a command that flies one creature: the
+    positional genome or run folder, optional --brain with --path, --seconds."""
+    genome = load_creature_genome(args.genome, cfg)
+    brain = path = None
+    if getattr(args, "brain", None) or getattr(args, "path", None):
+        from .paths import resolve
+        from .stage2 import load_brain
+
+        if not (args.brain and args.path):
+            raise UsageError("--brain and --path go together")
+        brain = load_brain(args.brain, cfg)
+        if brain.genome.to_dict() != genome.to_dict():
+            raise UsageError(f"brain {args.brain} was trained for another creature than "
+                             f"{args.genome}")
+        path = resolve(args.path, cfg.stage2.path_glide_ratio)
+    default_steps = cfg.stage2.steps if brain else cfg.fitness.steps
+    steps = default_steps if args.seconds is None else \
+        max(1, round(args.seconds / cfg.sim.control_dt))
+    return genome, brain, path, steps
+
+
 # ------------------------------------------------------------------ commands
 def cmd_genome_random(args: argparse.Namespace) -> int:
     cfg = _config(args)
@@ -81,22 +103,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     cfg = _config(args, args.genome)
     if args.seconds is not None and not args.seconds > 0:
         raise UsageError(f"--seconds {args.seconds}: expected a positive number")
-    genome = load_creature_genome(args.genome, cfg)
-    brain = path = None
-    if args.brain or args.path:
-        from .paths import resolve
-        from .stage2 import load_brain
-
-        if not (args.brain and args.path):
-            raise UsageError("--brain and --path go together")
-        brain = load_brain(args.brain, cfg)
-        if brain.genome.to_dict() != genome.to_dict():
-            raise UsageError(f"brain {args.brain} was trained for another creature than "
-                             f"{args.genome}")
-        path = resolve(args.path, cfg.stage2.path_glide_ratio)
-    default_steps = cfg.stage2.steps if brain else cfg.fitness.steps
-    steps = default_steps if args.seconds is None else \
-        max(1, round(args.seconds / cfg.sim.control_dt))
+    genome, brain, path, steps = flight_request(args, cfg)
     record = args.record is not None
     if record and Path(args.record).suffix.lower() not in (".csv", ".npz"):
         raise UsageError(f"--record {args.record}: expected a .csv or .npz file name")

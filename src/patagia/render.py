@@ -760,7 +760,7 @@ VIDEO_SUFFIXES = (".mp4", ".gif")
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from .cli import UsageError, load_creature_genome
+    from .cli import UsageError, flight_request
     from .plots import run_config
 
     out = Path(args.output)
@@ -794,22 +794,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from .develop import develop
 
     cfg = run_config(args.genome, args)
-    genome = load_creature_genome(args.genome, cfg)
-    brain = path = None
-    if args.brain or args.path:
-        from .paths import resolve
-        from .stage2 import load_brain
-
-        if not (args.brain and args.path):
-            raise UsageError("--brain and --path go together")
-        brain = load_brain(args.brain, cfg)
-        if brain.genome.to_dict() != genome.to_dict():
-            raise UsageError(f"brain {args.brain} was trained for another creature than "
-                             f"{args.genome}")
-        path = resolve(args.path, cfg.stage2.path_glide_ratio)
-    default_steps = cfg.stage2.steps if brain else cfg.fitness.steps
-    steps = default_steps if args.seconds is None else \
-        max(1, round(args.seconds / cfg.sim.control_dt))
+    genome, brain, path, steps = flight_request(args, cfg)
     creature = develop(genome, cfg)
     flight = fly_for_render(creature, cfg, steps, brain=brain, path=path)
     films = not args.no_films
