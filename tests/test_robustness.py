@@ -165,6 +165,7 @@ def test_same_genome_same_result_on_one_thread_or_two(cfg: Config) -> None:
 # ------------------------------------------------------------ errors inside C++
 _ARENA_SCRIPT = textwrap.dedent("""
     import json
+    import re
     import mujoco
     import numpy as np
     from patagia import _core
@@ -201,7 +202,8 @@ _ARENA_SCRIPT = textwrap.dedent("""
 
     out = {}
     for memory in ("4K", "6K", "8K", "12K", "16K"):
-        xml = good.xml.replace("<compiler", f'<size memory="{memory}"/>\\n  <compiler', 1)
+        xml = re.sub(r'<size memory="[^"]*"/>', f'<size memory="{memory}"/>', good.xml)
+        assert f'memory="{memory}"' in xml
         try:
             small = mujoco.MjModel.from_xml_string(xml)
         except ValueError:
