@@ -20,20 +20,10 @@ import time
 import numpy as np
 
 from patagia import ray_backend
+from patagia.bench import _cpu_model
 from patagia.config import Config
 from patagia.evaluate import LocalEvaluator
 from patagia.genome import random_genome
-
-
-def _cpu() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def _generation(evaluator, genomes, batch: int) -> tuple[float, list]:
@@ -98,7 +88,7 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in times.items()}
     report = {
         "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
-        "cpu": _cpu(), "cores": os.cpu_count(), "python": platform.python_version(),
+        "cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
         "ray": ray.__version__, "mujoco": mujoco.__version__,
         "population": args.population, "steps": args.steps, "chunk": args.chunk,
         "batch": remote.batch, "repeats": args.repeats,
