@@ -34,6 +34,26 @@ nanobind_add_module(_core NB_STATIC
 target_include_directories(_core PRIVATE "${MUJOCO_DIR}/include" cpp)
 target_link_libraries(_core PRIVATE "${MUJOCO_LIB}")
 target_compile_options(_core PRIVATE -O3 -Wall -Wextra)
+
+# glibc's vector math library (libmvec, glibc >= 2.35 on x86-64): the aero pass
+# runs atan2 and exp over arrays of patches with it; elsewhere the scalar libm.
+include(CheckCXXSourceCompiles)
+set(CMAKE_REQUIRED_LIBRARIES mvec)
+check_cxx_source_compiles([[
+#include <emmintrin.h>
+extern "C" __m128d _ZGVbN2vv_atan2(__m128d, __m128d);
+extern "C" __m128d _ZGVbN2v_exp(__m128d);
+int main() {
+  __m128d y = _mm_set1_pd(1.0), x = _mm_set1_pd(2.0);
+  double out[2];
+  _mm_storeu_pd(out, _ZGVbN2v_exp(_ZGVbN2vv_atan2(y, x)));
+  return out[0] > 0.0 ? 0 : 1;
+}]] PATAGIA_HAVE_MVEC)
+unset(CMAKE_REQUIRED_LIBRARIES)
+if (PATAGIA_HAVE_MVEC)
+  target_compile_definitions(_core PRIVATE PATAGIA_MVEC=1)
+  target_link_libraries(_core PRIVATE mvec)
+endif()
 # libmujoco lives in the sibling package directory site-packages/mujoco
 set_target_properties(_core PROPERTIES
   BUILD_RPATH "${MUJOCO_DIR}"

@@ -2,6 +2,13 @@
 
 #include <cmath>
 
+#if defined(PATAGIA_MVEC)
+#include <emmintrin.h>
+// glibc's libmvec (x86-64 vector ABI, 2 lanes): the names GCC itself emits
+extern "C" __m128d _ZGVbN2vv_atan2(__m128d, __m128d);
+extern "C" __m128d _ZGVbN2v_exp(__m128d);
+#endif
+
 namespace patagia {
 namespace {
 
@@ -32,30 +39,34 @@ void rotate_t(const double* mat, const double world[3], double local[3]) {
   }
 }
 
-void add_wrench(mjData* d, int body, const double force[3], const double point[3]) {
-  const double* com = d->xipos + 3 * body;
-  double r[3] = {point[0] - com[0], point[1] - com[1], point[2] - com[2]};
-  double torque[3];
-  cross(r, force, torque);  // r x F (the paper's eq. 5 writes F x r, a sign slip)
-  double* f = d->xfrc_applied + 6 * body;
-  for (int i = 0; i < 3; ++i) {
-    f[i] += force[i];
-    f[3 + i] += torque[i];
-  }
-}
-
 }  // namespace
 
 namespace {
 
-// Coefficients at alpha already in (-pi, pi], with its sine and cosine.
-void coefficients_at(const AeroParams& p, double alpha, double s, double c, double* cl,
-                     double* cd) {
-  const double m = p.stall_sharpness;
-  const double w = sigmoid(-m * (alpha - p.alpha_stall)) * sigmoid(m * (alpha + p.alpha_stall));
+// The stall blend w = σ(−M(α−αs))·σ(M(α+αs)) with one exp: with E = e^{Mα}
+// and K = e^{−Mαs}, w = 1/((1 + E·K)(1 + K/E)) = E / ((1 + E·K)(E + K)).
+double stall_blend(double m, double alpha, double alpha_stall) {
+  const double x = m * alpha;
+  const double k = m * alpha_stall;
+  if (std::fabs(x) < 600.0 && k < 600.0) {
+    const double e = std::exp(x), kk = std::exp(-k);
+    return e / ((1.0 + e * kk) * (e + kk));
+  }
+  return sigmoid(-m * (alpha - alpha_stall)) * sigmoid(m * (alpha + alpha_stall));
+}
+
+// CL and CD (DESIGN §2.4) for the stall blend w at alpha in (-pi, pi], with
+// its sine and cosine.
+void blended(const AeroParams& p, double w, double alpha, double s, double c, double* cl,
+             double* cd) {
   const double attached = p.cl0 + p.cl_slope * alpha;
   *cl = w * attached + (1.0 - w) * p.cd_max * s * c;  // (CDmax/2) sin 2α
   *cd = p.cd0 + w * p.induced * attached * attached + (1.0 - w) * p.cd_max * s * s;
+}
+
+void coefficients_at(const AeroParams& p, double alpha, double s, double c, double* cl,
+                     double* cd) {
+  blended(p, stall_blend(p.stall_sharpness, alpha, p.alpha_stall), alpha, s, c, cl, cd);
 }
 
 // The chord: the forward axis projected into the patch plane (unit). When
@@ -82,19 +93,20 @@ bool chord_of(const double normal[3], const double forward[3], const double u[3]
   return true;
 }
 
-// eqs. 2-3 with the chord known; returns alpha.
+// eqs. 2-3 with the chord known; returns alpha. Every vector in one frame.
 double force_with_chord(const AeroParams& p, double area, const double normal[3],
                         const double chord[3], const double vel[3], double force[3]) {
   force[0] = force[1] = force[2] = 0.0;
   const double speed2 = dot(vel, vel);
   if (!(speed2 > 1e-18)) return 0.0;
-  const double speed = std::sqrt(speed2);
-  const double u[3] = {-vel[0] / speed, -vel[1] / speed, -vel[2] / speed};  // stream
+  const double inv_speed = 1.0 / std::sqrt(speed2);
+  const double u[3] = {-vel[0] * inv_speed, -vel[1] * inv_speed, -vel[2] * inv_speed};  // stream
   const double un = dot(u, normal);
   const double ux = -dot(u, chord);
   const double alpha = std::atan2(un, ux);
   const double r = std::sqrt(un * un + ux * ux);
-  const double sa = r > 0.0 ? un / r : 0.0, ca = r > 0.0 ? ux / r : 1.0;
+  const double inv_r = r > 0.0 ? 1.0 / r : 0.0;
+  const double sa = un * inv_r, ca = r > 0.0 ? ux * inv_r : 1.0;
   double cl, cd;
   coefficients_at(p, alpha, sa, ca, &cl, &cd);
   // lift: perpendicular to the stream, toward the normal's side when the
@@ -201,41 +213,170 @@ void point_velocity(const mjModel* m, const mjData* d, int body, const double po
 
 namespace {
 
+// atan2 and exp over whole arrays (n even): glibc's vector math library
+// (libmvec, 2 lanes, dispatched at run time to the best SSE code) where the
+// build found it, else the scalar libm calls.
+void atan2_all(const double* y, const double* x, double* out, size_t n) {
+#if defined(PATAGIA_MVEC)
+  for (size_t i = 0; i < n; i += 2)
+    _mm_storeu_pd(out + i, _ZGVbN2vv_atan2(_mm_loadu_pd(y + i), _mm_loadu_pd(x + i)));
+#else
+  for (size_t i = 0; i < n; ++i) out[i] = std::atan2(y[i], x[i]);
+#endif
+}
+
+void exp_all(const double* x, double* out, size_t n) {
+#if defined(PATAGIA_MVEC)
+  for (size_t i = 0; i < n; i += 2) _mm_storeu_pd(out + i, _ZGVbN2v_exp(_mm_loadu_pd(x + i)));
+#else
+  for (size_t i = 0; i < n; ++i) out[i] = std::exp(x[i]);
+#endif
+}
+
+// The frame of one body: the patch velocity is v_origin + ω × c with c the
+// patch's fixed local centre, so every patch is handled in body coordinates.
+struct BodyFrame {
+  const double* mat = nullptr;
+  double w[3], v0[3], fwd[3];  // body frame: ω, origin velocity, forward axis
+};
+
+BodyFrame body_frame(const mjModel* m, const mjData* d, int body, const double forward[3]) {
+  BodyFrame f;
+  f.mat = d->xmat + 9 * body;
+  double v_world[3];
+  point_velocity(m, d, body, d->xpos + 3 * body, v_world);
+  rotate_t(f.mat, v_world, f.v0);
+  rotate_t(f.mat, d->cvel + 6 * body, f.w);
+  rotate_t(f.mat, forward, f.fwd);
+  return f;
+}
+
+// Adds a body-frame force and torque about the body origin to xfrc_applied
+// (world frame, torque about the body's centre of mass).
+void add_body_wrench(mjData* d, int body, const double* mat, const double f_local[3],
+                     const double t_local[3]) {
+  double fw[3], tw[3], arm[3], extra[3];
+  rotate(mat, f_local, fw);
+  rotate(mat, t_local, tw);
+  const double* pos = d->xpos + 3 * body;
+  const double* com = d->xipos + 3 * body;
+  for (int i = 0; i < 3; ++i) arm[i] = pos[i] - com[i];
+  cross(arm, fw, extra);
+  double* out = d->xfrc_applied + 6 * body;
+  for (int i = 0; i < 3; ++i) {
+    out[i] += fw[i];
+    out[3 + i] += tw[i] + extra[i];
+  }
+}
+
+// eqs. 2-3 on every patch, in three passes so that atan2 and exp run over
+// arrays: (1) stream direction and its components along normal and chord,
+// (2) α and e^{Mα}, (3) coefficients and forces, summed per body in the
+// body's frame (torque c × F about the origin) and added once per body.
 void apply_patches(const mjModel* m, mjData* d, const AeroParams& p,
-                   const std::vector<Patch>& patches, const double forward[3]) {
-  // the patches of one film are consecutive and share body and normal, so
-  // the world normal and the chord are computed once per film
+                   const std::vector<Patch>& patches, const double forward[3],
+                   AeroScratch* scratch) {
+  const size_t n = patches.size();
+  if (n == 0) return;
+  const size_t padded = n + (n & 1);
+  AeroScratch& s = *scratch;
+  s.u.resize(3 * padded);
+  s.un.resize(padded);
+  s.ux.resize(padded);
+  s.speed2.resize(padded);
+  s.alpha.resize(padded);
+  s.ex.resize(padded);
+  s.un[padded - 1] = 0.0, s.ux[padded - 1] = 1.0;  // the pad lane
+  // pass 1
   int body = -1;
+  BodyFrame frame;
   const Vec3* local_normal = nullptr;
-  double normal[3] = {0, 0, 0}, chord[3] = {1, 0, 0};
+  double chord[3] = {1, 0, 0};
   bool chord_ok = true;
-  for (const Patch& patch : patches) {
-    const double* pos = d->xpos + 3 * patch.body;
-    const double* mat = d->xmat + 9 * patch.body;
-    if (patch.body != body || !local_normal || *local_normal != patch.normal) {
+  for (size_t i = 0; i < n; ++i) {
+    const Patch& patch = patches[i];
+    if (patch.body != body) {
       body = patch.body;
-      local_normal = &patch.normal;
-      rotate(mat, patch.normal.data(), normal);
-      chord_ok = chord_of(normal, forward, nullptr, chord);
+      frame = body_frame(m, d, body, forward);
+      local_normal = nullptr;
     }
-    double center[3], vel[3], force[3];
-    rotate(mat, patch.center.data(), center);
-    for (int i = 0; i < 3; ++i) center[i] += pos[i];
-    point_velocity(m, d, patch.body, center, vel);
-    double u[3];
-    const double sp = std::sqrt(dot(vel, vel));
-    if (sp > 1e-9) {
-      if (!chord_ok) {  // forward axis normal to the film: per-patch fallback
-        for (int i = 0; i < 3; ++i) u[i] = -vel[i] / sp;
-        double c2[3];
-        chord_of(normal, forward, u, c2);
-        force_with_chord(p, patch.area, normal, c2, vel, force);
-      } else {
-        force_with_chord(p, patch.area, normal, chord, vel, force);
-      }
-      add_wrench(d, patch.body, force, center);
+    const double* normal = patch.normal.data();
+    if (!local_normal || *local_normal != patch.normal) {
+      local_normal = &patch.normal;
+      chord_ok = chord_of(normal, frame.fwd, nullptr, chord);
+    }
+    double vel[3];
+    cross(frame.w, patch.center.data(), vel);
+    for (int k = 0; k < 3; ++k) vel[k] += frame.v0[k];
+    const double sp2 = dot(vel, vel);
+    double* u = s.u.data() + 3 * i;
+    if (!(sp2 > 1e-18)) {  // still air on this patch: no force
+      s.speed2[i] = 0.0, s.un[i] = 0.0, s.ux[i] = 1.0;
+      u[0] = u[1] = u[2] = 0.0;
+      continue;
+    }
+    const double inv_speed = 1.0 / std::sqrt(sp2);
+    for (int k = 0; k < 3; ++k) u[k] = -vel[k] * inv_speed;  // stream
+    double c2[3];
+    const double* ch = chord;
+    if (!chord_ok) {  // forward axis normal to the film: per-patch fallback
+      chord_of(normal, frame.fwd, u, c2);
+      ch = c2;
+    }
+    s.speed2[i] = sp2;
+    s.un[i] = dot(u, normal);
+    s.ux[i] = -dot(u, ch);
+  }
+  // pass 2
+  atan2_all(s.un.data(), s.ux.data(), s.alpha.data(), padded);
+  const double mk = p.stall_sharpness;
+  const double k = std::exp(-mk * p.alpha_stall);
+  const bool one_exp = mk * p.alpha_stall < 600.0 && mk * kPi < 600.0;
+  if (one_exp) {
+    for (size_t i = 0; i < padded; ++i) s.ex[i] = mk * s.alpha[i];
+    exp_all(s.ex.data(), s.ex.data(), padded);
+  }
+  // pass 3
+  body = -1;
+  double f_sum[3] = {0, 0, 0}, t_sum[3] = {0, 0, 0};
+  const double* mat = nullptr;
+  for (size_t i = 0; i < n; ++i) {
+    const Patch& patch = patches[i];
+    if (patch.body != body) {
+      if (body >= 0) add_body_wrench(d, body, mat, f_sum, t_sum);
+      body = patch.body;
+      mat = d->xmat + 9 * body;
+      f_sum[0] = f_sum[1] = f_sum[2] = t_sum[0] = t_sum[1] = t_sum[2] = 0.0;
+    }
+    const double sp2 = s.speed2[i];
+    if (!(sp2 > 0.0)) continue;
+    const double* u = s.u.data() + 3 * i;
+    const double* normal = patch.normal.data();
+    const double un = s.un[i], ux = s.ux[i], alpha = s.alpha[i];
+    const double r = std::sqrt(un * un + ux * ux);
+    const double inv_r = r > 0.0 ? 1.0 / r : 0.0;
+    const double sa = un * inv_r, ca = r > 0.0 ? ux * inv_r : 1.0;
+    const double e = s.ex[i];
+    const double w = one_exp ? e / ((1.0 + e * k) * (e + k))
+                             : stall_blend(mk, alpha, p.alpha_stall);
+    double cl, cd;
+    blended(p, w, alpha, sa, ca, &cl, &cd);
+    // lift: perpendicular to the stream, toward the normal's side when the
+    // air meets the leading edge first (cos α ≥ 0)
+    const double lift[3] = {normal[0] - un * u[0], normal[1] - un * u[1], normal[2] - un * u[2]};
+    const double ln = std::sqrt(dot(lift, lift));
+    const double q = 0.5 * p.rho * patch.area * sp2;
+    const double l = ln > 1e-12 ? (ca >= 0.0 ? 1.0 : -1.0) * q * cl / ln : 0.0;
+    const double dr = q * cd;
+    double force[3], torque[3];
+    for (int j = 0; j < 3; ++j) force[j] = l * lift[j] + dr * u[j];
+    cross(patch.center.data(), force, torque);  // r x F (eq. 5 writes F x r, a sign slip)
+    for (int j = 0; j < 3; ++j) {
+      f_sum[j] += force[j];
+      t_sum[j] += torque[j];
     }
   }
+  add_body_wrench(d, body, mat, f_sum, t_sum);
 }
 
 // eqs. 7-10: linear and angular resistance of the fuselage cylinder
@@ -272,16 +413,21 @@ void apply_cylinder(const mjModel* m, mjData* d, const AeroParams& p, const Fuse
 
 void apply_aero(const mjModel* m, mjData* d, const AeroParams& p,
                 const std::vector<Patch>& film_patches, const Tail& tail,
-                const TailPose& pose, const Fuselage& fuselage,
-                std::vector<Patch>* scratch) {
+                const TailPose& pose, const Fuselage& fuselage, AeroScratch* scratch) {
   mju_zero(d->xfrc_applied, 6 * m->nbody);
   if (!p.enabled) return;
   const double* bmat = d->xmat + 9 * fuselage.body;
   const double forward[3] = {bmat[0], bmat[3], bmat[6]};
-  apply_patches(m, d, p, film_patches, forward);
-  scratch->clear();
-  tail_patches(tail, pose, fuselage.body, scratch);
-  apply_patches(m, d, p, *scratch, forward);
+  apply_patches(m, d, p, film_patches, forward, scratch);
+  AeroScratch& s = *scratch;
+  if (!s.tail_valid || s.tail_pose.bend != pose.bend || s.tail_pose.twist != pose.twist ||
+      s.tail_pose.spread != pose.spread) {  // the tail's patches move only with its pose
+    s.tail.clear();
+    tail_patches(tail, pose, fuselage.body, &s.tail);
+    s.tail_pose = pose;
+    s.tail_valid = true;
+  }
+  apply_patches(m, d, p, s.tail, forward, scratch);
   apply_cylinder(m, d, p, fuselage);
 }
 

@@ -74,12 +74,20 @@ void tail_patches(const Tail& tail, const TailPose& pose, int body,
 void point_velocity(const mjModel* m, const mjData* d, int body, const double point[3],
                     double vel[3]);
 
+// Per-episode work space of apply_aero: the tail's two sub-fan patches for
+// the last pose they were built for, and per-patch arrays.
+struct AeroScratch {
+  bool tail_valid = false;
+  TailPose tail_pose;
+  std::vector<Patch> tail;
+  std::vector<double> u, un, ux, speed2, alpha, ex;
+};
+
 // Accumulates every aerodynamic force and torque into d->xfrc_applied.
 // Requires positions and velocities computed (mj_step1 or mj_forward).
-// `scratch` holds the tail patches of the current pose.
+// `scratch` keeps the tail patches while the tail's pose stays the same.
 void apply_aero(const mjModel* m, mjData* d, const AeroParams& p,
                 const std::vector<Patch>& film_patches, const Tail& tail,
-                const TailPose& pose, const Fuselage& fuselage,
-                std::vector<Patch>* scratch);
+                const TailPose& pose, const Fuselage& fuselage, AeroScratch* scratch);
 
 }  // namespace patagia

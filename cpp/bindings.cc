@@ -165,7 +165,7 @@ OutArray py_aero_wrench(const PyCreature& py, CArray qpos, CArray qvel,
   mj_kinematics(m, d);
   mj_comPos(m, d);
   mj_comVel(m, d);
-  std::vector<Patch> scratch;
+  AeroScratch scratch;
   apply_aero(m, d, params, c.films, c.tail, {tail_bend, tail_twist, tail_spread}, c.fuselage,
              &scratch);
   std::vector<double> out(d->xfrc_applied, d->xfrc_applied + 6 * m->nbody);

@@ -123,7 +123,7 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
   d->qvel[0] = s.speed;
   mj_forward(m, d);
   std::vector<double> targets(nu, 0.0);
-  std::vector<Patch> tail_scratch;
+  AeroScratch aero_scratch;
   TailPose tail_pose = c.tail_pose;
   BrainState bs;
   bs.held.assign(2 * nu, 0.0);
@@ -228,7 +228,7 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
         power_sum += std::max(0.0, tau * qd);
       }
       if (s.aero.enabled) {
-        apply_aero(m, d, s.aero, c.films, c.tail, tail_pose, c.fuselage, &tail_scratch);
+        apply_aero(m, d, s.aero, c.films, c.tail, tail_pose, c.fuselage, &aero_scratch);
       }
       if (inputs) {  // the benchmark replays these through bare mj_step
         inputs->insert(inputs->end(), d->ctrl, d->ctrl + m->nu);
