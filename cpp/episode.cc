@@ -167,6 +167,7 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
   EndReason end = EndReason::kTimeout;
   bool heading_failure = false;
   int step = 0;
+  bool step1_done = false;  // mj_step1 already run on the current state
   auto sample_cycle = [&]() {
     if (!brain) return;  // stage 1: s = p = 0 and the genome's D throughout
     for (int i = 0; i < 2 * nu; ++i) bs.held[i] = bs.out[i];
@@ -208,7 +209,8 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
         cycle_start += bs.cycle;
         sample_cycle();
       }
-      mj_step1(m, d);
+      if (!step1_done) mj_step1(m, d);
+      step1_done = false;
       const double tau_cycle = time - cycle_start;
       // every controller shares the cycle and the number of control points:
       // find the cycle point once, per servo only where a phase warps time
@@ -243,13 +245,14 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
       }
     }
     if (end == EndReason::kBlowup) break;
-    // positions and velocities of the new state, for the checks and fitness
-    if (s.record) {
-      mj_forward(m, d);
-    } else {
-      mj_kinematics(m, d);
-      mj_comPos(m, d);
-      mj_comVel(m, d);
+    // positions and velocities of the new state, for the checks and fitness:
+    // the next substep's mj_step1, done now (it depends on neither ctrl nor
+    // xfrc_applied, so the flight is the same bit for bit)
+    mj_step1(m, d);
+    step1_done = true;
+    if (diverged(d)) {  // mj_step1 checks positions and velocities
+      end = EndReason::kBlowup;
+      break;
     }
     if (max_body_speed(m, d) > s.blowup_speed) {
       end = EndReason::kBlowup;
