@@ -241,7 +241,8 @@ NB_MODULE(_core, m) {
       .def_rw("tail_spread_max", &EpisodeSettings::tail_spread_max)
       .def_rw("position_scale", &EpisodeSettings::position_scale)
       .def_rw("velocity_scale", &EpisodeSettings::velocity_scale)
-      .def_rw("gyro_scale", &EpisodeSettings::gyro_scale);
+      .def_rw("gyro_scale", &EpisodeSettings::gyro_scale)
+      .def_rw("gyro_gravity", &EpisodeSettings::gyro_gravity);
 
   nb::class_<PyCreature>(m, "Creature")
       .def("__init__",

@@ -183,7 +183,12 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
       double* in = bs.in.data();
       to_body(mat, rel, in);
       to_body(mat, v_prev, in + 3);
-      to_body(mat, d->cvel + 6 * b, in + 6);
+      if (s.gyro_gravity) {
+        const double down[3] = {0.0, 0.0, -1.0};
+        to_body(mat, down, in + 6);
+      } else {
+        to_body(mat, d->cvel + 6 * b, in + 6);
+      }
       for (int i = 0; i < 3; ++i) {
         in[i] *= s.position_scale;
         in[3 + i] *= s.velocity_scale;

@@ -58,14 +58,16 @@ struct EpisodeSettings {
   double penalty_heading = 1e6;              // P (eq. 13)
   double penalty_blowup = 2e6;               // Q (eq. 13)
   double check_time = 0.0;                   // heading checked while t <= check_time
-  bool abort_on_heading_failure = true;      // false: fly on and only report it
+  bool abort_on_heading_failure = false;     // true: end the flight at the failure
   double cycle_min = 0.2, cycle_max = 0.6;   // D output: D0 + o * (max - min) / 2, clipped
   double tail_bend_min = -0.5235987755982988, tail_bend_max = 0.5235987755982988;
   double tail_twist_max = 0.5235987755982988;
   double tail_spread_min = 0.5235987755982988, tail_spread_max = 2.0943951023931953;
   double position_scale = 0.02;              // network input scale for the target, 1/m
   double velocity_scale = 0.02;              // ... for the velocity, s/m
-  double gyro_scale = 1.0;                   // ... for the angular velocity, s
+  double gyro_scale = 1.0;                   // ... for the gyro
+  bool gyro_gravity = false;                 // gyro: false body angular velocity, true
+                                             // the gravity direction in body axes
 };
 
 // One flight: a creature, and for stage 2 a brain and a path to follow.

@@ -105,11 +105,14 @@ def test_core_brain_refuses_bad_sizes():
         b.forward(np.zeros(4))
 
 
-def test_episode_feeds_the_network_its_documented_inputs():
+@pytest.mark.parametrize("gyro", ["rate", "gravity"])
+def test_episode_feeds_the_network_its_documented_inputs(gyro):
     """Rebuild each step's inputs from the recording (target and velocity in body axes,
-    body angular velocity, previous outputs except D, bias last) and check the
-    recorded outputs are the forward pass of them."""
+    the gyro: body angular velocity or the down direction in body axes, previous
+    outputs except D, bias last) and check the recorded outputs are the forward
+    pass of them."""
     cfg = Config()
+    cfg.stage2.gyro = gyro
     g = genome(3)
     c = develop(g, cfg)
     lay = Layout.for_genome(g, 0.5)
@@ -130,7 +133,7 @@ def test_episode_feeds_the_network_its_documented_inputs():
         inputs = np.concatenate([
             rot.T @ (rec["path_target"][k] - x) * s.position_scale,
             rot.T @ v * s.velocity_scale,
-            rot.T @ d.cvel[b, :3] * s.gyro_scale,
+            rot.T @ (d.cvel[b, :3] if gyro == "rate" else [0.0, 0.0, -1.0]) * s.gyro_scale,
             rec["outputs"][k][:-1],
             [1.0],
         ])

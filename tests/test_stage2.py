@@ -285,10 +285,12 @@ def test_heading_failure_is_p_plus_mean_and_only_before_check_time(creature, lay
     s.check_time = 0.01  # shorter than one control step: still never checked
     assert fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0].group == "survivor"
     s.check_time = 1.0
+    assert cfg.stage2.abort_heading_failures is False and not s.abort_on_heading_failure
+    s.abort_on_heading_failure = True  # the cheap option: end the flight at the failure
     caught = fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0]
     assert caught.group == "heading_failure" and caught.heading_failure
     assert caught.end_reason == "culled" and caught.steps == 1  # aborted at once
-    s.abort_on_heading_failure = False  # fly on: P + the mean of the same integral
+    s.abort_on_heading_failure = False  # the default: fly on, P + the mean of the integral
     flown = fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0]
     assert flown.group == "heading_failure" and flown.steps == 40
     assert flown.path_fitness == pytest.approx(

@@ -1,7 +1,8 @@
 """The stage-2 network layout and its weight vector (DESIGN.md §2.6).
 
 Inputs (n_in = 2N + 13 for N wing DOFs): target (3) and velocity (3) in body
-axes, gyro (3, body angular velocity), the previous outputs except D (2N + 3),
+axes, gyro (3: body angular velocity, or with `stage2.gyro = "gravity"` the down
+direction in body axes), the previous outputs except D (2N + 3),
 bias (1). Outputs (n_out = 2N + 4): per wing DOF a scaling s and a phase p,
 then tail bend, twist, spread, then the cycle duration D. One hidden layer of
 H neurons, bipolar sigmoid, no output bias, so the weight count is

@@ -163,6 +163,12 @@ class Stage2Config:
     position_scale: float = 0.02  # network input scales
     velocity_scale: float = 0.02
     gyro_scale: float = 1.0
+    # the gyro's 3 inputs: "rate" (body angular velocity, rad/s) or "gravity"
+    # (the unit down direction in body axes: roll and pitch), DESIGN.md §2.6
+    gyro: str = "rate"
+    # end a training flight at its heading failure (cheaper); off, as the paper:
+    # the flight goes on, so a failure's mean f (eq. 13) covers the whole period
+    abort_heading_failures: bool = False
     path_glide_ratio: float = field(default=6.0, metadata=_rng(0.0, 1e3))
     random_difficulty: float = field(default=0.5, metadata=_rng(0.0, 1.0))
 
@@ -266,6 +272,9 @@ class Config:
         if self.stage2.optimizer not in ("ga", "cmaes"):
             raise ConfigError(f"stage2.optimizer = {self.stage2.optimizer!r}: expected "
                               "'ga' or 'cmaes'")
+        if self.stage2.gyro not in ("rate", "gravity"):
+            raise ConfigError(f"stage2.gyro = {self.stage2.gyro!r}: expected 'rate' or "
+                              "'gravity'")
         for name in ("body_radius", "body_length", "segments", "segment_length", "psi", "theta",
                      "cycle", "control_points", "tail_radius", "tail_bend", "tail_twist",
                      "tail_spread"):

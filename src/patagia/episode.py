@@ -89,6 +89,8 @@ def episode_settings(cfg: Config, steps: int | None = None, record: bool = False
     s.tail_spread_min, s.tail_spread_max = g.tail_spread
     s.position_scale, s.velocity_scale = st.position_scale, st.velocity_scale
     s.gyro_scale = st.gyro_scale
+    s.gyro_gravity = st.gyro == "gravity"
+    s.abort_on_heading_failure = st.abort_heading_failures
     return s
 
 
