@@ -18,8 +18,8 @@ best controller with `patagia simulate --brain ... --path ... --json`:
 
 Arguments after `--` go to every `patagia train` (e.g. `--set` overrides).
 Each study appends JSON lines to OUT/results.jsonl and prints a markdown table;
-`compare` also draws OUT/compare.png (best fitness and completion of the
-generation's best against evaluations, one line per run).
+`compare` also draws OUT/compare.png: best fitness so far, and completion and mean
+distance of each generation's best re-flown on the path, against evaluations.
 """
 
 from __future__ import annotations
@@ -97,19 +97,42 @@ def study_compare(a: argparse.Namespace) -> list[dict]:
                          a.generations, a.steps, a.workers, a.extra)
             flight = fly(a.creature, run, a.path, a.steps)
             rows = history(run)
+            curves = generation_curves(run, a.path, a.steps, a.workers)
             rec = {"study": "compare", "run": str(run), "path": a.path, "optimizer": optimizer,
                    "seed": seed, "population": a.population, "generations": a.generations,
                    "evaluations": a.population * a.generations, "wall_s": round(wall, 1),
                    "extra": " ".join(a.extra),
                    "curve_best": [float(r["best"]) for r in rows],
-                   "curve_completion": [float(r["best_completion"]) for r in rows],
-                   "curve_distance": [float(r["best_mean_distance"]) for r in rows],
+                   "curve_completion": curves["completion"],
+                   "curve_distance": curves["mean_path_distance"],
                    "curve_survivors": [int(r["survivors"]) for r in rows],
                    **{k: flight[k] for k in FLIGHT_KEYS}}
             record(a.out, rec)
             recs.append(rec)
     compare_figure(recs, a.population, a.out / "compare.png")
     return recs
+
+
+def generation_curves(run: Path, path: str, steps: int, workers: int) -> dict[str, list]:
+    """Each generation's best re-flown on the path for the whole flight (heading
+    checked all along, as `simulate` flies it): completion and mean distance."""
+    from patagia.brain import Brain
+    from patagia.config import Config
+    from patagia.develop import develop
+    from patagia.episode import core_path, episode_settings
+    from patagia.episode import fly as fly_batch
+    from patagia.paths import resolve
+
+    cfg = Config.load(run / "config.toml")
+    brains = [Brain.load(f) for f in sorted((run / "generations").glob("gen_*.json"))]
+    creature = develop(brains[0].genome, cfg)
+    s = episode_settings(cfg, steps=steps)
+    s.check_time, s.abort_on_heading_failure = steps * cfg.sim.control_dt, False
+    flight_path = core_path(resolve(path, cfg.stage2.path_glide_ratio), cfg)
+    res = fly_batch([creature] * len(brains), s, workers,
+                    [b.layout.core(b.weights) for b in brains], [flight_path] * len(brains))
+    return {"completion": [r.completion for r in res],
+            "mean_path_distance": [r.mean_path_distance for r in res]}
 
 
 def compare_figure(recs: list[dict], population: int, out: Path) -> None:
@@ -130,8 +153,8 @@ def compare_figure(recs: list[dict], population: int, out: Path) -> None:
         axes[2].plot(evals, rec["curve_distance"], **kw)
     axes[0].set_yscale("symlog", linthresh=1e4)
     axes[0].set_ylabel("best fitness so far (eq. 12-13, lower is better)")
-    axes[1].set_ylabel("completion of the generation's best")
-    axes[2].set_ylabel("mean distance to the path of the generation's best (m)")
+    axes[1].set_ylabel("completion of the generation's best (re-flown)")
+    axes[2].set_ylabel("mean distance of the generation's best (m)")
     axes[2].set_yscale("log")
     for ax in axes:
         ax.set_xlabel("evaluations")

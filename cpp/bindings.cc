@@ -231,6 +231,7 @@ NB_MODULE(_core, m) {
       .def_rw("penalty_heading", &EpisodeSettings::penalty_heading)
       .def_rw("penalty_blowup", &EpisodeSettings::penalty_blowup)
       .def_rw("check_time", &EpisodeSettings::check_time)
+      .def_rw("reach_distance", &EpisodeSettings::reach_distance)
       .def_rw("abort_on_heading_failure", &EpisodeSettings::abort_on_heading_failure)
       .def_rw("cycle_min", &EpisodeSettings::cycle_min)
       .def_rw("cycle_max", &EpisodeSettings::cycle_max)

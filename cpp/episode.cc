@@ -288,7 +288,9 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
       path_integral += (s.k1 * closest.distance - s.k2 * vt - s.k3 * a_t) * s.control_dt;
       dist_sum += closest.distance;
       dist_max = std::max(dist_max, closest.distance);
-      reached = std::max(reached, closest.arc);
+      // a path point is reached when passed close by, not when merely the
+      // nearest to a creature flying elsewhere
+      if (closest.distance <= s.reach_distance) reached = std::max(reached, closest.arc);
       const double* mat = d->xmat + 9 * b;
       const double heading = mat[0] * dir[0] + mat[3] * dir[1] + mat[6] * dir[2];
       if (time <= s.check_time + 1e-12 && heading <= 0.0) heading_failure = true;

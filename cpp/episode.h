@@ -58,6 +58,7 @@ struct EpisodeSettings {
   double penalty_heading = 1e6;              // P (eq. 13)
   double penalty_blowup = 2e6;               // Q (eq. 13)
   double check_time = 0.0;                   // heading checked while t <= check_time
+  double reach_distance = 20.0;              // completion counts path points passed this close
   bool abort_on_heading_failure = false;     // true: end the flight at the failure
   double cycle_min = 0.2, cycle_max = 0.6;   // D output: D0 + o * (max - min) / 2, clipped
   double tail_bend_min = -0.5235987755982988, tail_bend_max = 0.5235987755982988;
@@ -105,7 +106,8 @@ struct Result {
   Group group = Group::kSurvivor;
   bool heading_failure = false;
   double mean_path_distance = 0.0, max_path_distance = 0.0;
-  double completion = 0.0;           // fraction of the path's arc length reached
+  double completion = 0.0;           // fraction of the path's arc length reached (passed
+                                     // within reach_distance)
 };
 
 Result run_episode(const Job& job, const EpisodeSettings& settings);

@@ -218,12 +218,38 @@ def test_path_fitness_equals_eq12_from_the_recording(creature, layout, name, wei
         a_t = np.dot((vel[k] - vel[k - 1]) / dt, to_target / np.linalg.norm(to_target))
         f += (st2.k1 * d - st2.k2 * np.dot(vel[k], direction) - st2.k3 * a_t) * dt
         dists.append(d)
-        reached = max(reached, arc)
+        if d <= st2.reach_distance:
+            reached = max(reached, arc)
     assert r.path_fitness == pytest.approx(f, rel=1e-10, abs=1e-9)
     assert r.mean_path_distance == pytest.approx(np.mean(dists), rel=1e-10)
     assert r.max_path_distance == pytest.approx(max(dists), rel=1e-10)
     assert r.completion == pytest.approx(reached / path.length, rel=1e-10)
     assert 0.0 < r.completion < 1.0
+
+
+def test_completion_counts_only_the_path_passed_close_by():
+    """The hand-made glider flies straight on with zero weights; on 'left' the path
+    turns away after 600 m. Completion counts the arc passed within reach_distance
+    of the path, not the progress of the nearest point while flying elsewhere."""
+    from patagia.genome import Genome
+
+    cfg = Config()
+    root = FilePath(__file__).resolve().parents[1]
+    g = Genome.from_dict(json.loads((root / "examples" / "glider.json").read_text()),
+                         cfg.genome)
+    c = develop(g, cfg)
+    lay = Layout.for_genome(g, 0.1)
+    path = builtin("left")
+    s = episode_settings(cfg, steps=1600)
+    s.check_time = 0.0
+    near = fly([c], s, 1, [zero_brain(lay)], [path.core(ALT)])[0]
+    s.reach_distance = 1e9
+    anywhere = fly([c], s, 1, [zero_brain(lay)], [path.core(ALT)])[0]
+    assert near.end_reason == anywhere.end_reason == "timeout"
+    assert near.mean_path_distance == anywhere.mean_path_distance > 100.0
+    straight_leg = 600.0 / path.length
+    assert 0.0 < near.completion < straight_leg
+    assert anywhere.completion > straight_leg + 0.15  # the nearest point ran on
 
 
 def test_fitness_signs_closer_and_faster_is_better(creature, layout):
@@ -246,6 +272,7 @@ def test_fitness_signs_closer_and_faster_is_better(creature, layout):
         s = episode_settings(cfg, steps=100)
         s.k1 = s.k3 = 0.0
         s.speed = speed
+        s.reach_distance = 1e9  # completion as the nearest point's progress
         r = fly([creature], s, 1, [z], [on.core(ALT)])[0]
         assert r.path_fitness == pytest.approx(-s.k2 * r.completion * on.length, rel=0.05)
         progress.append(r.path_fitness)
@@ -507,13 +534,16 @@ def test_train_check_time_follows_eq14(cmaes_run):
         assert tc[g + 1] >= tc[g]
     for r in rows:
         assert int(r["survivors"]) + int(r["heading_failures"]) + int(r["blowups"]) == 10
-    # CMA-ES best.json is the best of the run, re-evaluated at its generation's check time
+    # CMA-ES best.json is the best of the generations flown under the final check time
+    # (a best scored under an earlier, weaker check may fail the stricter one),
+    # re-evaluated at its generation's check time
     best = [float(r["best"]) for r in rows]
-    g = int(np.argmin(best))
+    first = max(g for g in range(len(rows)) if g == 0 or tc[g] > tc[g - 1])
+    g = first + int(np.argmin(best[first:]))
     trainer, _ = _run_trainer(cmaes_run)
     ev, _ = trainer.evaluate([Brain.load(cmaes_run / "best.json").weights],
                              [builtin("straight")], tc[g])
-    assert ev.fitness[0] == min(best)
+    assert ev.fitness[0] == best[g]
 
 
 def _kill_midway(cmd: list[str], out: FilePath, after: int) -> int:

@@ -160,6 +160,8 @@ class Stage2Config:
     target_time: float = field(default=1.0, metadata=_rng(0.0, 100.0))  # τ, s
     target_min: float = field(default=5.0, metadata=_rng(0.0, 1e4))     # L_min, m
     lookahead: int = field(default=3, metadata=_rng(1, 1000))  # segments searched ahead
+    # completion: the arc length of the path passed within this distance, m
+    reach_distance: float = field(default=20.0, metadata=_rng(0.0, 1e9))
     position_scale: float = 0.02  # network input scales
     velocity_scale: float = 0.02
     gyro_scale: float = 1.0

@@ -83,6 +83,7 @@ def episode_settings(cfg: Config, steps: int | None = None, record: bool = False
     st, g = cfg.stage2, cfg.genome
     s.k1, s.k2, s.k3 = st.k1, st.k2, st.k3
     s.penalty_heading, s.penalty_blowup = st.penalty_heading, st.penalty_blowup
+    s.reach_distance = st.reach_distance
     s.cycle_min, s.cycle_max = g.cycle
     s.tail_bend_min, s.tail_bend_max = g.tail_bend
     s.tail_twist_max = max(abs(g.tail_twist[0]), abs(g.tail_twist[1]))

@@ -205,6 +205,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
         else:
             population = []
         best_w, best_f = np.zeros(n), math.inf
+        best_stale = False  # best_w was scored under an earlier, weaker check time
     else:
         generation = int(state["generation"])
         check_time = float(state["check_time"])
@@ -213,6 +214,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
         rng.bit_generator.state = state["rng"]
         population = [np.array(w, dtype=np.float64) for w in state["population"]]
         best_w, best_f = np.array(state["best_weights"]), float(state["best_fitness"])
+        best_stale = bool(state.get("best_stale", False))
     if st.optimizer == "cmaes":
         es = _cmaes(n, st, seed)
         for f in fitness_log:  # replay: cma's sampling is seeded, so ask() repeats
@@ -230,7 +232,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
             survivors = ev.groups.count("survivor")
             i_best = int(np.argmin(ev.fitness))
             gen_best_w = population[i_best].copy()
-            if ev.fitness[i_best] <= best_f:
+            if best_stale or ev.fitness[i_best] <= best_f:
                 best_w, best_f = gen_best_w, float(ev.fitness[i_best])
             row = {"generation": generation, "best": float(ev.fitness[i_best]),
                    "mean": float(np.mean(ev.fitness)), "median": float(np.median(ev.fitness)),
@@ -250,8 +252,12 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
                 off = ga.next_generation(population, list(-ev.fitness), rng, variation,
                                          breeding)
                 population = off.population
-            check_time = next_check_time(check_time, survivors, len(ev.fitness), period,
-                                         st.check_alpha)
+            new_check = next_check_time(check_time, survivors, len(ev.fitness), period,
+                                        st.check_alpha)
+            # a stricter check: a best found under the old one may fail it, so the
+            # next generation's best takes over (the GA re-flies its elites anyway)
+            best_stale = new_check > check_time
+            check_time = new_check
             generation += 1
             run.write_history(HISTORY_COLUMNS, history)
             run.write_checkpoint(STAGE, {
@@ -259,7 +265,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
                 "rng": rng.bit_generator.state,
                 "population": [w.tolist() for w in population],
                 "fitness_log": fitness_log, "best_weights": best_w.tolist(),
-                "best_fitness": best_f,
+                "best_fitness": best_f, "best_stale": best_stale,
             })
             bar.update(generation, row, len(ev.fitness) * len(paths) / max(1e-9, time.time() - t0))
     finally:
