@@ -18,8 +18,9 @@ best controller with `patagia simulate --brain ... --path ... --json`:
 
 Arguments after `--` go to every `patagia train` (e.g. `--set` overrides).
 Each study appends JSON lines to OUT/results.jsonl and prints a markdown table;
-`compare` also draws OUT/compare.png: best fitness so far, and completion and mean
-distance of each generation's best re-flown on the path, against evaluations.
+`compare` also draws OUT/compare.png: each generation's best fitness, and the
+completion and mean distance of that best re-flown on the path, against
+evaluations (`plot` redraws it from OUT/results.jsonl).
 """
 
 from __future__ import annotations
@@ -145,14 +146,16 @@ def compare_figure(recs: list[dict], population: int, out: Path) -> None:
     colors = {"ga": "tab:blue", "cmaes": "tab:red"}
     for rec in recs:
         evals = population * (np.arange(len(rec["curve_best"])) + 1)
-        best = np.minimum.accumulate(rec["curve_best"])  # best so far (lower is better)
+        # each generation's best as scored then: not comparable across a rise of
+        # the check time (eq. 14), so no running minimum
+        best = np.asarray(rec["curve_best"])
         label = f"{rec['optimizer']} seed {rec['seed']}"
         kw = {"color": colors[rec["optimizer"]], "alpha": 0.8, "label": label}
         axes[0].plot(evals, best, **kw)
         axes[1].plot(evals, rec["curve_completion"], **kw)
         axes[2].plot(evals, rec["curve_distance"], **kw)
     axes[0].set_yscale("symlog", linthresh=1e4)
-    axes[0].set_ylabel("best fitness so far (eq. 12-13, lower is better)")
+    axes[0].set_ylabel("generation's best fitness (eq. 12-13, lower is better)")
     axes[1].set_ylabel("completion of the generation's best (re-flown)")
     axes[2].set_ylabel("mean distance of the generation's best (m)")
     axes[2].set_yscale("log")
@@ -163,6 +166,14 @@ def compare_figure(recs: list[dict], population: int, out: Path) -> None:
     fig.suptitle(f"GA against CMA-ES on '{recs[0]['path']}' at equal evaluations")
     fig.tight_layout()
     fig.savefig(out, dpi=110)
+
+
+def study_plot(a: argparse.Namespace) -> list[dict]:
+    """Redraw OUT/compare.png from the compare records in OUT/results.jsonl."""
+    recs = [json.loads(line) for line in (a.out / "results.jsonl").read_text().splitlines()]
+    recs = [r for r in recs if r["study"] == "compare"]
+    compare_figure(recs, recs[0]["population"], a.out / "compare.png")
+    return recs
 
 
 def held_out_paths(out: Path, count: int, difficulty: float, glide_ratio: float) -> list[str]:
@@ -219,7 +230,7 @@ def main() -> None:
         i = argv.index("--")
         argv, extra = argv[:i], argv[i + 1:]
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("study", choices=["course", "compare", "random"])
+    ap.add_argument("study", choices=["course", "compare", "random", "plot"])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--creature", default="examples/glider.json")
     ap.add_argument("--path", default="course")
@@ -234,7 +245,8 @@ def main() -> None:
     a = ap.parse_args(argv)
     a.extra = extra
     a.out.mkdir(parents=True, exist_ok=True)
-    recs = {"course": study_course, "compare": study_compare, "random": study_random}[a.study](a)
+    recs = {"course": study_course, "compare": study_compare, "random": study_random,
+            "plot": study_plot}[a.study](a)
     print(table(recs))
 
 
