@@ -56,7 +56,9 @@ def train(run: Path, creature: str, path_args: list[str], optimizer: str, seed: 
 
 
 def fly(creature: str, run: Path, path: str, steps: int) -> dict:
-    seconds = steps * 0.05
+    from patagia.config import Config
+
+    seconds = steps * Config.load(run / "config.toml").sim.control_dt
     out = patagia("simulate", creature, "--brain", str(run), "--path", path,
                   "--seconds", f"{seconds:g}", "--json", "--config", str(run / "config.toml"))
     return json.loads(out.stdout)

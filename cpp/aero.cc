@@ -45,10 +45,12 @@ namespace {
 
 // The stall blend w = σ(−M(α−αs))·σ(M(α+αs)) with one exp: with E = e^{Mα}
 // and K = e^{−Mαs}, w = 1/((1 + E·K)(1 + K/E)) = E / ((1 + E·K)(E + K)).
+constexpr double kMaxExp = 600.0;  // beyond this |exponent| the one-exp form overflows
+
 double stall_blend(double m, double alpha, double alpha_stall) {
   const double x = m * alpha;
   const double k = m * alpha_stall;
-  if (std::fabs(x) < 600.0 && k < 600.0) {
+  if (std::fabs(x) < kMaxExp && k < kMaxExp) {
     const double e = std::exp(x), kk = std::exp(-k);
     return e / ((1.0 + e * kk) * (e + kk));
   }
@@ -93,6 +95,27 @@ bool chord_of(const double normal[3], const double forward[3], const double u[3]
   return true;
 }
 
+// eqs. 2-3 from the stream u (unit, against the motion), its components
+// un = u·n̂ and ux = −u·ĉ, α = atan2(un, ux) and the stall blend w; every
+// vector in one frame.
+void stream_force(const AeroParams& p, double area, double speed2, const double normal[3],
+                  const double u[3], double un, double ux, double alpha, double w,
+                  double force[3]) {
+  const double r = std::sqrt(un * un + ux * ux);
+  const double inv_r = r > 0.0 ? 1.0 / r : 0.0;
+  const double sa = un * inv_r, ca = r > 0.0 ? ux * inv_r : 1.0;
+  double cl, cd;
+  blended(p, w, alpha, sa, ca, &cl, &cd);
+  // lift: perpendicular to the stream, toward the normal's side when the
+  // air meets the leading edge first (cos α ≥ 0)
+  const double lift[3] = {normal[0] - un * u[0], normal[1] - un * u[1], normal[2] - un * u[2]};
+  const double ln = std::sqrt(dot(lift, lift));
+  const double q = 0.5 * p.rho * area * speed2;
+  const double l = ln > 1e-12 ? (ca >= 0.0 ? 1.0 : -1.0) * q * cl / ln : 0.0;
+  const double dr = q * cd;
+  for (int i = 0; i < 3; ++i) force[i] = l * lift[i] + dr * u[i];
+}
+
 // eqs. 2-3 with the chord known; returns alpha. Every vector in one frame.
 double force_with_chord(const AeroParams& p, double area, const double normal[3],
                         const double chord[3], const double vel[3], double force[3]) {
@@ -104,19 +127,8 @@ double force_with_chord(const AeroParams& p, double area, const double normal[3]
   const double un = dot(u, normal);
   const double ux = -dot(u, chord);
   const double alpha = std::atan2(un, ux);
-  const double r = std::sqrt(un * un + ux * ux);
-  const double inv_r = r > 0.0 ? 1.0 / r : 0.0;
-  const double sa = un * inv_r, ca = r > 0.0 ? ux * inv_r : 1.0;
-  double cl, cd;
-  coefficients_at(p, alpha, sa, ca, &cl, &cd);
-  // lift: perpendicular to the stream, toward the normal's side when the
-  // air meets the leading edge first (cos α ≥ 0)
-  double lift[3] = {normal[0] - un * u[0], normal[1] - un * u[1], normal[2] - un * u[2]};
-  const double ln = std::sqrt(dot(lift, lift));
-  const double q = 0.5 * p.rho * area * speed2;
-  const double l = ln > 1e-12 ? (ca >= 0.0 ? 1.0 : -1.0) * q * cl / ln : 0.0;
-  const double dr = q * cd;
-  for (int i = 0; i < 3; ++i) force[i] = l * lift[i] + dr * u[i];
+  stream_force(p, area, speed2, normal, u, un, ux, alpha,
+               stall_blend(p.stall_sharpness, alpha, p.alpha_stall), force);
   return alpha;
 }
 
@@ -331,7 +343,7 @@ void apply_patches(const mjModel* m, mjData* d, const AeroParams& p,
   atan2_all(s.un.data(), s.ux.data(), s.alpha.data(), padded);
   const double mk = p.stall_sharpness;
   const double k = std::exp(-mk * p.alpha_stall);
-  const bool one_exp = mk * p.alpha_stall < 600.0 && mk * kPi < 600.0;
+  const bool one_exp = mk * p.alpha_stall < kMaxExp && mk * kPi < kMaxExp;
   if (one_exp) {
     for (size_t i = 0; i < padded; ++i) s.ex[i] = mk * s.alpha[i];
     exp_all(s.ex.data(), s.ex.data(), padded);
@@ -351,25 +363,11 @@ void apply_patches(const mjModel* m, mjData* d, const AeroParams& p,
     const double sp2 = s.speed2[i];
     if (!(sp2 > 0.0)) continue;
     const double* u = s.u.data() + 3 * i;
-    const double* normal = patch.normal.data();
-    const double un = s.un[i], ux = s.ux[i], alpha = s.alpha[i];
-    const double r = std::sqrt(un * un + ux * ux);
-    const double inv_r = r > 0.0 ? 1.0 / r : 0.0;
-    const double sa = un * inv_r, ca = r > 0.0 ? ux * inv_r : 1.0;
-    const double e = s.ex[i];
+    const double alpha = s.alpha[i], e = s.ex[i];
     const double w = one_exp ? e / ((1.0 + e * k) * (e + k))
                              : stall_blend(mk, alpha, p.alpha_stall);
-    double cl, cd;
-    blended(p, w, alpha, sa, ca, &cl, &cd);
-    // lift: perpendicular to the stream, toward the normal's side when the
-    // air meets the leading edge first (cos α ≥ 0)
-    const double lift[3] = {normal[0] - un * u[0], normal[1] - un * u[1], normal[2] - un * u[2]};
-    const double ln = std::sqrt(dot(lift, lift));
-    const double q = 0.5 * p.rho * patch.area * sp2;
-    const double l = ln > 1e-12 ? (ca >= 0.0 ? 1.0 : -1.0) * q * cl / ln : 0.0;
-    const double dr = q * cd;
     double force[3], torque[3];
-    for (int j = 0; j < 3; ++j) force[j] = l * lift[j] + dr * u[j];
+    stream_force(p, patch.area, sp2, patch.normal.data(), u, s.un[i], s.ux[i], alpha, w, force);
     cross(patch.center.data(), force, torque);  // r x F (eq. 5 writes F x r, a sign slip)
     for (int j = 0; j < 3; ++j) {
       f_sum[j] += force[j];
