@@ -5,6 +5,8 @@ and with the energy-holding option, then fly each final best for 100 s.
         --population 200 --generations 100 --steps 500
 
 Writes one JSON line per run to OUT/results.jsonl and prints a markdown table.
+A run folder left part-way (the session ended, the job was killed) is resumed,
+not restarted; its wall time is the sum of its generations' seconds.
 """
 
 from __future__ import annotations
@@ -34,13 +36,17 @@ def run_one(out: Path, variant: str, seed: int, population: int, generations: in
             steps: int, workers: int) -> dict:
     run = out / f"{variant}_seed{seed}"
     t0 = time.time()
-    patagia("evolve", "--out", str(run), "--seed", str(seed), "--workers", str(workers),
-            "--overwrite", "--set", f"ga.population={population}",
-            "--set", f"ga.generations={generations}", "--set", f"fitness.steps={steps}",
-            *VARIANTS[variant])
-    wall = time.time() - t0
+    if (run / "checkpoint.json").exists():  # a run stopped part-way: go on from there
+        patagia("evolve", "--out", str(run), "--workers", str(workers), "--resume")
+    else:
+        patagia("evolve", "--out", str(run), "--seed", str(seed), "--workers", str(workers),
+                "--overwrite", "--set", f"ga.population={population}",
+                "--set", f"ga.generations={generations}", "--set", f"fitness.steps={steps}",
+                *VARIANTS[variant])
     with open(run / "history.csv") as f:
         rows = list(csv.DictReader(f))
+    # the generations' own seconds add up across resumed sessions
+    wall = sum(float(r["seconds"]) for r in rows) if rows else time.time() - t0
     first_aloft = next((int(r["generation"]) for r in rows if int(r["aloft"]) > 0), None)
     flight = json.loads(patagia("simulate", str(run), "--seconds", "100", "--json").stdout)
     rec = {"variant": variant, "seed": seed, "population": population,

@@ -147,14 +147,21 @@ def _wing(genome: Genome, cfg: Config, side: str) -> list[Segment]:
     return out
 
 
+def wing_segments(genome: Genome, cfg: Config) -> list[Segment]:
+    """Rest geometry of both wings, left then right."""
+    return _wing(genome, cfg, "L") + _wing(genome, cfg, "R")
+
+
 def build_xml(genome: Genome, cfg: Config,
               gains: dict[str, tuple[float, float, float]] | None = None,
-              energy: bool = False) -> str:
-    """MJCF of the creature; `gains` maps joint name -> (kp, kv, armature)."""
+              energy: bool = False, segments: list[Segment] | None = None) -> str:
+    """MJCF of the creature; `gains` maps joint name -> (kp, kv, armature);
+    `segments` is `wing_segments(genome, cfg)` when the caller has it already."""
     r = cfg.genome
-    wings = _wing(genome, cfg, "L") + _wing(genome, cfg, "R")
+    if segments is None:
+        segments = wing_segments(genome, cfg)
     children: dict[str, list[Segment]] = {}
-    for s in wings:
+    for s in segments:
         children.setdefault(s.parent, []).append(s)
     half = genome.body_length / 2
     flags = '<flag contact="disable" energy="enable"/>' if energy else \
@@ -193,7 +200,7 @@ def build_xml(genome: Genome, cfg: Config,
 
     emit("fuselage", 3)
     lines += ['    </body>', '  </worldbody>', '  <actuator>']
-    for s in wings:
+    for s in segments:
         for dof in ("theta", "psi"):
             j = f"{s.name}_{dof}"
             kp, kv, _ = (gains or {}).get(j, (1.0, 0.0, 0.0))
@@ -208,15 +215,13 @@ def _servo_sizing(model: mujoco.MjModel, cfg: Config) -> tuple[np.ndarray, ...]:
     and the outboard mass moment, at the rest pose."""
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    parent = model.body_parentid
     n = model.nu
     inertia, moment = np.zeros(n), np.zeros(n)
+    subtree = _subtrees(model.body_parentid)
     for a in range(n):
         j = model.actuator_trnid[a, 0]
-        b = model.jnt_bodyid[j]
-        sub = [k for k in range(model.nbody) if _descends(k, b, parent)]
         axis, anchor = data.xaxis[j], data.xanchor[j]
-        for k in sub:
+        for k in subtree[model.jnt_bodyid[j]]:
             r = data.xipos[k] - anchor
             perp = r - (r @ axis) * axis
             rot = data.ximat[k].reshape(3, 3)
@@ -227,18 +232,23 @@ def _servo_sizing(model: mujoco.MjModel, cfg: Config) -> tuple[np.ndarray, ...]:
     return inertia, moment
 
 
-def _descends(k: int, b: int, parent: np.ndarray) -> bool:
-    while k > 0:
-        if k == b:
-            return True
-        k = parent[k]
-    return False
+def _subtrees(parent: np.ndarray) -> list[list[int]]:
+    """For each body, itself and its descendants in increasing id (not the world's)."""
+    out: list[list[int]] = [[] for _ in parent]
+    for k in range(1, len(parent)):
+        b = k
+        while b > 0:
+            out[b].append(k)
+            b = parent[b]
+    return out
 
 
 def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> Creature:
     """Build the MuJoCo creature for `genome` (validated by the caller)."""
     cfg = cfg or Config()
-    model = mujoco.MjModel.from_xml_string(build_xml(genome, cfg, energy=energy))
+    segments = wing_segments(genome, cfg)
+    model = mujoco.MjModel.from_xml_string(build_xml(genome, cfg, energy=energy,
+                                                     segments=segments))
     inertia, moment = _servo_sizing(model, cfg)
     omega, zeta = cfg.servo.omega, cfg.servo.zeta
     armature = cfg.servo.armature * inertia
@@ -256,15 +266,14 @@ def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> 
     mujoco.mj_setConst(model, mujoco.MjData(model))
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in range(model.nu)]
     gains = {nm: (float(kp[a]), float(kv[a]), float(armature[a])) for a, nm in enumerate(names)}
-    xml = build_xml(genome, cfg, gains=gains, energy=energy)
+    xml = build_xml(genome, cfg, gains=gains, energy=energy, segments=segments)
 
-    wings = _wing(genome, cfg, "L") + _wing(genome, cfg, "R")
     films = []
-    for s in wings:
+    for s in segments:
         if s.film is not None:
             films.append(Film(body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, s.name),
                               vertices=s.film))
-    seg_of = {s.name: genome.segments[int(s.name[1:])] for s in wings}
+    seg_of = {s.name: genome.segments[int(s.name[1:])] for s in segments}
     amplitudes, points = [], []
     for nm in names:
         seg_name, dof = nm.rsplit("_", 1)
