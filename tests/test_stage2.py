@@ -676,3 +676,60 @@ def test_train_refuses_an_existing_run_folder_unless_overwrite(genome_file, tmp_
     assert done.returncode == 0, done.stderr
     assert (out / "notes.txt").read_text() == "mine"  # only a run's own files are removed
     assert len(_history(out)) == 1
+
+
+# ------------------------------------------------------- warm start (--init)
+@pytest.mark.parametrize("optimizer", ["ga", "cmaes"])
+def test_init_starts_from_the_given_brain(tmp_path, genome_file, ga_run, optimizer):
+    """--init BRAIN: the GA's first individual is that brain, so generation 0's
+    best is at least as good as it; CMA-ES's mean starts there; the start
+    travels in train.json, so the run resumes the same."""
+    from patagia.stage2 import _cmaes
+
+    start = Brain.load(ga_run / "best.json")
+    out = tmp_path / optimizer
+    done = subprocess.run(_train_cmd(genome_file, out, "--optimizer", optimizer, "--init",
+                                     str(ga_run), "--set", "stage2.generations=1",
+                                     "--set", "stage2.check_alpha=1.0"),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    meta = json.loads((out / "train.json").read_text())
+    assert meta["init"] == start.weights.tolist()
+    trainer, period = _run_trainer(out)
+    ev, _ = trainer.evaluate([start.weights], [builtin("straight")], period)
+    gen0 = float(_history(out)[0]["best"])
+    if optimizer == "ga":
+        assert gen0 <= ev.fitness[0]
+    else:
+        cfg = Config()
+        es = _cmaes(start.weights, cfg.stage2, 0)
+        assert np.array_equal(es.mean, start.weights)
+    # a brain of another creature, or of another layout, is refused in one line
+    other = tmp_path / "other.json"
+    other.write_text(genome(9).to_json())
+    for creature_file, extra, message in [
+            (other, [], "another creature"),
+            (genome_file, ["--set", "stage2.hidden_ratio=0.4"], "hidden neurons")]:
+        done = subprocess.run(_train_cmd(creature_file, tmp_path / "refused", "--init",
+                                         str(ga_run), *extra),
+                              capture_output=True, text=True, timeout=60)
+        lines = done.stderr.strip().splitlines()
+        assert done.returncode == 2 and len(lines) == 1 and message in lines[0], lines
+        assert not (tmp_path / "refused").exists()
+
+
+def test_resume_after_kill_with_init_equals_uninterrupted(tmp_path, genome_file, ga_run):
+    # CMA-ES replays its generations from the initial mean: it must come back from train.json
+    extra = ["--optimizer", "cmaes", "--init", str(ga_run)]
+    full = tmp_path / "full"
+    done = subprocess.run(_train_cmd(genome_file, full, *extra), capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    out = tmp_path / "run"
+    reached = _kill_midway(_train_cmd(genome_file, out, *extra), out, after=2)
+    assert 2 <= reached < 5
+    done = subprocess.run([*CLI, "train", "--out", str(out), "--resume", "--quiet"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert _without_seconds(_history(out)) == _without_seconds(_history(full))
+    assert (out / "best.json").read_text() == (full / "best.json").read_text()

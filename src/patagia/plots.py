@@ -258,7 +258,7 @@ def trajectory_figure(traj: Trajectory) -> Figure:
     view.legend(fontsize=7, loc="upper left")
     fig.colorbar(sc, ax=side, label="time (s)", shrink=0.85)
     title = (f"Flight: {traj.time[-1]:.1f} s, {traj.end_reason}, "
-             f"{p[-1, 0] - p[0, 0]:.0f} m forward, {p[-1, 2] - p[0, 2]:+.0f} m altitude")
+             f"{p[-1, 0] - p[0, 0]:.0f} m forward, {p[-1, 2] - p[0, 2]:+.0f} m height change")
     fig.suptitle(title + (f"\n{traj.summary}" if traj.summary else ""))
     return fig
 

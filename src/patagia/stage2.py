@@ -152,11 +152,17 @@ def parse_paths_spec(spec: str) -> str:
 def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
           workers: int = 1, resume: bool = False, overwrite: bool = False,
           progress: bool = True, path_file: Path | None = None,
-          ray: str | None = None) -> dict[str, Any]:
-    """Run (or resume) stage 2 into run folder `out`; returns a summary."""
+          ray: str | None = None, init: Brain | None = None) -> dict[str, Any]:
+    """Run (or resume) stage 2 into run folder `out`; returns a summary.
+    `init` (a brain of this creature and layout) is the start point instead of
+    the zero vector: the GA's first individual and the centre of its random
+    ones, or CMA-ES's initial mean (a curriculum: train on one path, go on
+    with another)."""
     st = cfg.stage2
     if not resume and not paths_spec.startswith("random:"):
         generation_paths(paths_spec, cfg, seed, 0)  # refuse a bad path before touching `out`
+    if not resume and init is not None:  # and a brain that does not fit
+        _check_init(init, genome, Layout.for_genome(genome, st.hidden_ratio))
     if resume:
         run = RunDir.open(out, STAGE)
         state, warnings = run.read_checkpoint(STAGE)
@@ -174,6 +180,8 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
         cfg.save(run.path / "config.toml")
         meta = {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
                 "optimizer": st.optimizer}
+        if init is not None:
+            meta["init"] = [float(x) for x in init.weights]
         if not paths_spec.startswith("random:"):
             path_file = path_file or resolve(paths_spec, st.path_glide_ratio)
             meta["path"] = path_file.to_dict()
@@ -188,6 +196,10 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
     trainer = Trainer(cfg, genome, workers, evaluator)
     layout = trainer.layout
     n = layout.n_weights
+    w0 = np.array(meta.get("init", np.zeros(n)), dtype=np.float64)
+    if w0.shape != (n,):
+        raise RunDirError(f"{run.path / 'train.json'}: init has {w0.size} weights, "
+                          f"expected {n}")
     period = st.steps * cfg.sim.control_dt
     variation = vector_variation(n, st.init_scale, st.mutation_rate, st.mutation_scale,
                                  st.crossover_points)
@@ -201,10 +213,12 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
         fitness_log: list[list[float]] = []
         if st.optimizer == "ga":
             # the zero vector reproduces the stage-1 gait exactly: a sound start
-            population = [np.zeros(n)] + [variation.random(rng) for _ in range(st.population - 1)]
+            # (or the --init brain, with the random ones spread around it)
+            population = [w0.copy()] + [w0 + variation.random(rng)
+                                        for _ in range(st.population - 1)]
         else:
             population = []
-        best_w, best_f = np.zeros(n), math.inf
+        best_w, best_f = w0.copy(), math.inf
         best_stale = False  # best_w was scored under an earlier, weaker check time
     else:
         generation = int(state["generation"])
@@ -216,7 +230,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
         best_w, best_f = np.array(state["best_weights"]), float(state["best_fitness"])
         best_stale = bool(state.get("best_stale", False))
     if st.optimizer == "cmaes":
-        es = _cmaes(n, st, seed)
+        es = _cmaes(w0, st, seed)
         for f in fitness_log:  # replay: cma's sampling is seeded, so ask() repeats
             es.tell(es.ask(), f)
 
@@ -277,7 +291,16 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
     return {"best_fitness": best_f, "generations": generation, "history": history}
 
 
-def _cmaes(n: int, st, seed: int):
+def _check_init(init: Brain, genome: Genome, layout) -> None:
+    if init.genome.to_dict() != genome.to_dict():
+        raise BrainError("--init: that brain was trained for another creature")
+    if init.layout != layout:
+        raise BrainError(f"--init: that brain has H={init.layout.n_hidden} hidden neurons, "
+                         f"this run's stage2.hidden_ratio gives H={layout.n_hidden}")
+
+
+def _cmaes(x0: np.ndarray, st, seed: int):
+    n = x0.size
     try:
         import cma
     except ImportError:
@@ -287,7 +310,7 @@ def _cmaes(n: int, st, seed: int):
             # a full covariance of thousands of weights costs GBs and seconds per
             # generation; the diagonal (separable) variant scales linearly
             "CMA_diagonal": n > DIAGONAL_CMA_ABOVE}
-    return cma.CMAEvolutionStrategy(np.zeros(n), st.cmaes_sigma, opts)
+    return cma.CMAEvolutionStrategy(x0, st.cmaes_sigma, opts)
 
 
 def _read_toml(path: FilePath) -> dict:
@@ -369,9 +392,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         cfg.set("stage2.optimizer", args.optimizer)
     if args.workers < 1:
         raise RunDirError(f"--workers {args.workers}: expected at least 1")
-    if args.resume and (args.config or args.set or args.optimizer):
+    if args.resume and (args.config or args.set or args.optimizer or args.init):
         raise RunDirError("--resume continues with the run's saved config.toml: drop "
-                          "--config/--set/--optimizer")
+                          "--config/--set/--optimizer/--init")
     if args.resume:
         genome, spec = None, ""
     else:
@@ -381,9 +404,10 @@ def cmd_train(args: argparse.Namespace) -> int:
             raise PathError("give exactly one of --path NAME_OR_FILE or --paths random:K")
         genome = load_creature_genome(args.creature, cfg)
         spec = parse_paths_spec(args.paths) if args.paths else args.path
+    init = load_brain(args.init, cfg) if args.init else None
     summary = train(cfg, genome, spec, args.out, seed=args.seed, workers=args.workers,
                     resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
-                    ray=args.ray)
+                    ray=args.ray, init=init)
     print(f"best path fitness {summary['best_fitness']:.6g} after {summary['generations']} "
           f"generations -> {args.out}/best.json")
     return 0
@@ -396,6 +420,8 @@ def register_cli(sub, common) -> None:
     tr.add_argument("--path", help="built-in path name or a path file (JSON/CSV)")
     tr.add_argument("--paths", help="random:K — K fresh random paths per generation")
     tr.add_argument("--optimizer", choices=["ga", "cmaes"])
+    tr.add_argument("--init", metavar="BRAIN_OR_RUN", help="start from this brain (same "
+                    "creature and layout) instead of the zero network")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--workers", type=int, default=2)
     tr.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
