@@ -733,3 +733,37 @@ def test_resume_after_kill_with_init_equals_uninterrupted(tmp_path, genome_file,
     assert done.returncode == 0, done.stderr
     assert _without_seconds(_history(out)) == _without_seconds(_history(full))
     assert (out / "best.json").read_text() == (full / "best.json").read_text()
+
+
+def test_simulate_flies_a_brain_with_the_config_it_was_trained_under(tmp_path, genome_file,
+                                                                    creature):
+    """A brain trained with `--set stage2.gyro=gravity` reads the down direction:
+    `simulate --brain RUN` (or a brain file in RUN) takes RUN's config.toml, so
+    it flies as trained without repeating the --set."""
+    out = tmp_path / "gravity"
+    done = subprocess.run(_train_cmd(genome_file, out, "--set", "stage2.gyro=gravity",
+                                     "--set", "stage2.generations=1"),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    # a brain that reads its gyro inputs, written into the run as its best
+    trained = Brain.load(out / "best.json")
+    weights = np.random.default_rng(0).normal(0.0, 1.0, trained.layout.n_weights)
+    brain = Brain(trained.genome, trained.layout, weights)
+    brain.save(out / "best.json")
+    brain.save(out / "generations" / "gen_0000.json")
+    flights = {}
+    for gyro in ("rate", "gravity"):
+        cfg = Config()
+        cfg.set("stage2.gyro", gyro)
+        s = episode_settings(cfg, steps=60)
+        s.check_time = 60 * 0.05
+        s.abort_on_heading_failure = False
+        flights[gyro] = fly([creature], s, 1, [brain.layout.core(brain.weights)],
+                            [builtin("left").core(ALT)])[0].path_fitness
+    assert flights["rate"] != flights["gravity"]  # the setting matters for this brain
+    for source in (out, out / "best.json", out / "generations" / "gen_0000.json"):
+        done = subprocess.run([*CLI, "simulate", str(genome_file), "--brain", str(source),
+                               "--path", "left", "--seconds", "3", "--json"],
+                              capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+        assert json.loads(done.stdout)["path_fitness"] == flights["gravity"], source

@@ -24,14 +24,30 @@ BAD_INPUT = (InputError,)
 
 def _config(args: argparse.Namespace, source: str | None = None) -> Config:
     """--config (or the defaults) with --set on top; for a run folder `source`
-    without --config, the run's own config.toml, so it flies as it evolved."""
-    own = Path(source) / "config.toml" if source else None
+    without --config, the run's own config.toml, so it flies as it evolved.
+    A --brain from a stage-2 run (its folder or a file in it) brings that run's
+    config.toml instead: the network's inputs (stage2.gyro, the input scales),
+    the start and the paths' glide slope are then as the brain was trained."""
+    brain = getattr(args, "brain", None)
+    own = _trained_config(brain) if brain else None
+    if own is None and source:
+        own = Path(source) / "config.toml"
     if own is not None and own.is_file() and not getattr(args, "config", None):
         cfg = Config.load(own)
     else:
         cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
     cfg.apply_overrides(getattr(args, "set", None) or [])
     return cfg
+
+
+def _trained_config(brain: str) -> Path | None:
+    """config.toml of the stage-2 run a brain comes from (None: not from a run)."""
+    p = Path(brain)
+    folder = p if p.is_dir() else p.parent
+    if folder.name == "generations":
+        folder = folder.parent
+    own = folder / "config.toml"
+    return own if own.is_file() and (folder / "train.json").is_file() else None
 
 
 def load_creature_genome(source: str, cfg: Config) -> Genome:

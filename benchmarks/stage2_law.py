@@ -1,0 +1,126 @@
+"""A structured start for stage 2 (issue 4): CMA-ES on ten weights of the
+network, the rest held at zero, then a brain file for `patagia simulate
+--brain` and `patagia train --init`.
+
+The network is the paper's layout (gyro = gravity, so inputs 6-8 are the down
+direction in body axes); only these connections are free:
+
+    hidden 0 (roll)  <- target y, gravity y, its previous aileron output
+                     -> tip spar θ scaling, +left / -right   (ailerons)
+    hidden 1 (pitch) <- target z, gravity x, gravity y   -> tail bend
+    hidden 2 (yaw)   <- target y                         -> tail twist
+
+The creature must hold its tip spars off zero (examples/glider_aileron.json),
+or scaling them does nothing. The search minimises mean distance to the path
+minus 1000 x completion: eq. 12-13 with their group penalties put almost every
+start in one flat group, on which the searches of RESULTS.md found nothing.
+
+    python benchmarks/stage2_law.py --out /tmp/law_left --path left --generations 30
+    python benchmarks/stage2_law.py --out /tmp/law_course --path course \
+        --glide-ratio 5 --start /tmp/law_left/law.npy --generations 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+N_PARAMS = 10
+OUTPUT_SCALE = 0.1  # a steady tail or aileron offset of a few degrees already turns hard
+
+
+def law_weights(p: np.ndarray, layout, names: list[str], segment: int) -> np.ndarray:
+    """The full weight vector of the structured law with parameters `p`."""
+    a, b, e, o1, c, d, f, o2, k, o3 = p
+    nu = layout.n_dofs
+    jl, jr = names.index(f"L{segment}_theta"), names.index(f"R{segment}_theta")
+    w1 = np.zeros((layout.n_hidden, layout.n_in))
+    w2 = np.zeros((layout.n_out, layout.n_hidden))
+    w1[0, 1], w1[0, 7], w1[0, 9 + 2 * jl] = a, b, e
+    w1[1, 2], w1[1, 6], w1[1, 7] = c, d, f
+    w1[2, 1] = k
+    w2[2 * jl, 0], w2[2 * jr, 0] = o1 * OUTPUT_SCALE, -o1 * OUTPUT_SCALE
+    w2[2 * nu, 1] = o2 * OUTPUT_SCALE        # tail bend
+    w2[2 * nu + 1, 2] = o3 * OUTPUT_SCALE    # tail twist
+    return np.concatenate([w1.ravel(), w2.ravel()])
+
+
+def main() -> None:
+    import cma
+
+    from patagia.brain import Brain
+    from patagia.cli import load_creature_genome
+    from patagia.config import Config
+    from patagia.develop import develop
+    from patagia.paths import resolve
+    from patagia.stage2 import Trainer
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--creature", default="examples/glider_aileron.json")
+    ap.add_argument("--path", default="left")
+    ap.add_argument("--glide-ratio", type=float, default=6.0)
+    ap.add_argument("--speed", type=float, default=27.0, help="start speed, m/s")
+    ap.add_argument("--steps", type=int, help="flight steps (default: the path at 25 m/s)")
+    ap.add_argument("--aileron-segment", type=int, default=1)
+    ap.add_argument("--generations", type=int, default=30)
+    ap.add_argument("--popsize", type=int, default=16)
+    ap.add_argument("--sigma", type=float, default=1.0)
+    ap.add_argument("--start", type=Path, help="parameters to start from (law.npy)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=2)
+    a = ap.parse_args()
+
+    cfg = Config()
+    for key, value in (("stage2.gyro", "gravity"), ("stage2.hidden_ratio", 0.1),
+                       ("sim.speed", a.speed), ("stage2.path_glide_ratio", a.glide_ratio)):
+        cfg.set(key, value)
+    genome = load_creature_genome(a.creature, cfg)
+    names = develop(genome, cfg).joint_names
+    trainer = Trainer(cfg, genome, a.workers)
+    layout = trainer.layout
+    if layout.n_hidden < 3:
+        raise SystemExit(f"the law needs 3 hidden neurons, this creature's layout has "
+                         f"{layout.n_hidden}")
+    path = resolve(a.path, a.glide_ratio)
+    steps = a.steps or int(path.length / 25.0 / cfg.sim.control_dt)
+    x0 = np.load(a.start) if a.start else np.zeros(N_PARAMS)
+    es = cma.CMAEvolutionStrategy(x0, a.sigma, {"popsize": a.popsize, "seed": a.seed,
+                                                "verbose": -9})
+    a.out.mkdir(parents=True, exist_ok=True)
+    best = (np.inf, x0, 0.0, 0.0)
+    rows = []
+    t0 = time.time()
+    for gen in range(a.generations):
+        xs = es.ask()
+        ev, _ = trainer.evaluate([law_weights(x, layout, names, a.aileron_segment) for x in xs],
+                                 [path], check_time=steps * cfg.sim.control_dt, steps=steps)
+        objective = ev.mean_distance - 1000.0 * ev.completion
+        es.tell(xs, list(objective))
+        i = int(np.argmin(objective))
+        if objective[i] < best[0]:
+            best = (float(objective[i]), np.asarray(xs[i]), float(ev.completion[i]),
+                    float(ev.mean_distance[i]))
+        rows.append({"generation": gen, "objective": float(objective[i]),
+                     "completion": float(ev.completion[i]),
+                     "mean_distance": float(ev.mean_distance[i]), "group": ev.groups[i],
+                     "seconds": round(time.time() - t0, 1)})
+        print(json.dumps(rows[-1]), flush=True)
+    np.save(a.out / "law.npy", best[1])
+    w = law_weights(best[1], layout, names, a.aileron_segment)
+    Brain(genome, layout, w).save(a.out / "law.json")
+    with open(a.out / "log.csv", "w", newline="") as f:
+        wr = csv.DictWriter(f, fieldnames=list(rows[0]))
+        wr.writeheader()
+        wr.writerows(rows)
+    print(f"best: completion {best[2]:.3f}, mean distance {best[3]:.1f} m, "
+          f"{time.time() - t0:.0f} s -> {a.out / 'law.json'}")
+
+
+if __name__ == "__main__":
+    main()
