@@ -1,19 +1,27 @@
-"""A structured start for stage 2 (issue 4): CMA-ES on ten weights of the
+"""A structured start for stage 2 (issue 4): CMA-ES on twelve weights of the
 network, the rest held at zero, then a brain file for `patagia simulate
 --brain` and `patagia train --init`.
 
 The network is the paper's layout (gyro = gravity, so inputs 6-8 are the down
-direction in body axes); only these connections are free:
+direction g in body axes; H = 6 hidden neurons); only these connections are set:
 
-    hidden 0 (roll)  <- target y, gravity y, its previous aileron output
+    hidden 0 (roll)  <- target y, g_y, d(g_y)/dt, its previous aileron output
                      -> tip spar θ scaling, +left / -right   (ailerons)
-    hidden 1 (pitch) <- target z, gravity x, gravity y   -> tail bend
-    hidden 2 (yaw)   <- target y                         -> tail twist
+    hidden 1 (pitch) <- target z, g_x, g_z, d(g_x)/dt  -> tail bend
+    hidden 2 (yaw)   <- target y                       -> tail twist
+    hidden 3, 4      <- g_y, g_x -> the phase outputs of the two root ψ joints,
+                        whose held pose is zero (so the phase does nothing): read
+                        back next step as previous outputs, they are g one step
+                        ago, and the rates above are differences of the two
+    hidden 5         <- bias -> cycle duration at its minimum, so the ailerons
+                        (scalings, held for a cycle) change every 0.2 s
 
-The creature must hold its tip spars off zero (examples/glider_aileron.json),
-or scaling them does nothing. The search minimises mean distance to the path
-minus 1000 x completion: eq. 12-13 with their group penalties put almost every
-start in one flat group, on which the searches of RESULTS.md found nothing.
+g_z feeds the pitch unit because it changes alike for a left and a right bank:
+a banked turn needs more lift, so more pitch. The creature must hold its tip
+spars off zero (examples/glider_aileron.json), or scaling them does nothing.
+The search minimises mean distance to the path minus 1000 x completion: eq.
+12-13 with their group penalties put almost every start in one flat group, on
+which the searches of RESULTS.md found nothing.
 
     python benchmarks/stage2_law.py --out /tmp/law_left --path left --generations 30
     python benchmarks/stage2_law.py --out /tmp/law_course --path course \
@@ -30,23 +38,33 @@ from pathlib import Path
 
 import numpy as np
 
-N_PARAMS = 10
+N_PARAMS = 12
+HIDDEN_RATIO = 0.14  # H = 6 for the glider's 16 wing DOFs (45 inputs)
 OUTPUT_SCALE = 0.1  # a steady tail or aileron offset of a few degrees already turns hard
+RATE = 20.0  # 1 / control step: a difference of g over one step as a rate
 
 
 def law_weights(p: np.ndarray, layout, names: list[str], segment: int) -> np.ndarray:
     """The full weight vector of the structured law with parameters `p`."""
-    a, b, e, o1, c, d, f, o2, k, o3 = p
+    a, b, e, o1, c, d, f, o2, k, o3, q, q2 = p
     nu = layout.n_dofs
     jl, jr = names.index(f"L{segment}_theta"), names.index(f"R{segment}_theta")
+    reg_y, reg_x = 2 * names.index("L0_psi") + 1, 2 * names.index("R0_psi") + 1  # phases
     w1 = np.zeros((layout.n_hidden, layout.n_in))
     w2 = np.zeros((layout.n_out, layout.n_hidden))
-    w1[0, 1], w1[0, 7], w1[0, 9 + 2 * jl] = a, b, e
-    w1[1, 2], w1[1, 6], w1[1, 7] = c, d, f
+    prev = 9  # the previous outputs start at input 9
+    w1[0, 1], w1[0, 7], w1[0, prev + 2 * jl] = a, b + q * RATE, e
+    w1[0, prev + reg_y] = -q * RATE
+    w1[1, 2], w1[1, 6], w1[1, 8] = c, d + q2 * RATE, f
+    w1[1, prev + reg_x] = -q2 * RATE
     w1[2, 1] = k
+    w1[3, 7], w1[4, 6] = 2.0, 2.0   # bipolar sigmoid twice, x2 each: about g itself
+    w1[5, layout.n_in - 1] = 10.0   # bias
     w2[2 * jl, 0], w2[2 * jr, 0] = o1 * OUTPUT_SCALE, -o1 * OUTPUT_SCALE
     w2[2 * nu, 1] = o2 * OUTPUT_SCALE        # tail bend
     w2[2 * nu + 1, 2] = o3 * OUTPUT_SCALE    # tail twist
+    w2[reg_y, 3], w2[reg_x, 4] = 2.0, 2.0
+    w2[2 * nu + 3, 5] = -10.0                # cycle duration: its minimum
     return np.concatenate([w1.ravel(), w2.ravel()])
 
 
@@ -66,7 +84,10 @@ def main() -> None:
     ap.add_argument("--path", default="left")
     ap.add_argument("--glide-ratio", type=float, default=6.0)
     ap.add_argument("--speed", type=float, default=27.0, help="start speed, m/s")
-    ap.add_argument("--steps", type=int, help="flight steps (default: the path at 25 m/s)")
+    ap.add_argument("--cruise", type=float, default=26.0,
+                    help="speed that sets the default flight length, m/s")
+    ap.add_argument("--steps", type=int, help="flight steps (default: the path's length "
+                    "at --cruise; the flight goes on past the path's end)")
     ap.add_argument("--aileron-segment", type=int, default=1)
     ap.add_argument("--generations", type=int, default=30)
     ap.add_argument("--popsize", type=int, default=16)
@@ -77,18 +98,18 @@ def main() -> None:
     a = ap.parse_args()
 
     cfg = Config()
-    for key, value in (("stage2.gyro", "gravity"), ("stage2.hidden_ratio", 0.1),
+    for key, value in (("stage2.gyro", "gravity"), ("stage2.hidden_ratio", HIDDEN_RATIO),
                        ("sim.speed", a.speed), ("stage2.path_glide_ratio", a.glide_ratio)):
         cfg.set(key, value)
     genome = load_creature_genome(a.creature, cfg)
     names = develop(genome, cfg).joint_names
     trainer = Trainer(cfg, genome, a.workers)
     layout = trainer.layout
-    if layout.n_hidden < 3:
-        raise SystemExit(f"the law needs 3 hidden neurons, this creature's layout has "
+    if layout.n_hidden < 6:
+        raise SystemExit(f"the law needs 6 hidden neurons, this creature's layout has "
                          f"{layout.n_hidden}")
     path = resolve(a.path, a.glide_ratio)
-    steps = a.steps or int(path.length / 25.0 / cfg.sim.control_dt)
+    steps = a.steps or int(path.length / a.cruise / cfg.sim.control_dt)
     x0 = np.load(a.start) if a.start else np.zeros(N_PARAMS)
     es = cma.CMAEvolutionStrategy(x0, a.sigma, {"popsize": a.popsize, "seed": a.seed,
                                                 "verbose": -9})
