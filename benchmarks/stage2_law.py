@@ -19,9 +19,9 @@ direction g in body axes; H = 6 hidden neurons); only these connections are set:
 g_z feeds the pitch unit because it changes alike for a left and a right bank:
 a banked turn needs more lift, so more pitch. The creature must hold its tip
 spars off zero (examples/glider_aileron.json), or scaling them does nothing.
-The search minimises mean distance to the path minus 1000 x completion: eq.
-12-13 with their group penalties put almost every start in one flat group, on
-which the searches of RESULTS.md found nothing.
+The search minimises `stage2.objective = "distance"` (mean distance to the
+path minus 1000 x completion): eq. 12-13 with their group penalties put almost
+every start in one flat group, on which the searches of RESULTS.md found nothing.
 
     python benchmarks/stage2_law.py --out /tmp/law_left --path left --generations 30
     python benchmarks/stage2_law.py --out /tmp/law_course --path course \
@@ -77,6 +77,7 @@ def main() -> None:
     from patagia.develop import develop
     from patagia.paths import resolve
     from patagia.stage2 import Trainer
+    from patagia.stage2 import objective as stage2_objective
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, required=True)
@@ -99,7 +100,8 @@ def main() -> None:
 
     cfg = Config()
     for key, value in (("stage2.gyro", "gravity"), ("stage2.hidden_ratio", HIDDEN_RATIO),
-                       ("sim.speed", a.speed), ("stage2.path_glide_ratio", a.glide_ratio)):
+                       ("sim.speed", a.speed), ("stage2.path_glide_ratio", a.glide_ratio),
+                       ("stage2.objective", "distance")):
         cfg.set(key, value)
     genome = load_creature_genome(a.creature, cfg)
     names = develop(genome, cfg).joint_names
@@ -121,7 +123,7 @@ def main() -> None:
         xs = es.ask()
         ev, _ = trainer.evaluate([law_weights(x, layout, names, a.aileron_segment) for x in xs],
                                  [path], check_time=steps * cfg.sim.control_dt, steps=steps)
-        objective = ev.mean_distance - 1000.0 * ev.completion
+        objective = stage2_objective(ev, cfg.stage2)
         es.tell(xs, list(objective))
         i = int(np.argmin(objective))
         if objective[i] < best[0]:

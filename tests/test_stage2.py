@@ -767,3 +767,26 @@ def test_simulate_flies_a_brain_with_the_config_it_was_trained_under(tmp_path, g
                               capture_output=True, text=True, timeout=60)
         assert done.returncode == 0, done.stderr
         assert json.loads(done.stdout)["path_fitness"] == flights["gravity"], source
+
+
+def test_distance_objective_ranks_by_mean_distance_and_completion(tmp_path, genome_file):
+    """stage2.objective = distance: what the GA minimises, logs as best and keeps
+    in best.json is mean distance - completion_weight x completion."""
+    out = tmp_path / "run"
+    done = subprocess.run(_train_cmd(genome_file, out, "--set", "stage2.check_alpha=1.0",
+                                     "--set", "stage2.objective=distance",
+                                     "--set", "stage2.completion_weight=500"),
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    rows = _history(out)
+    best = [float(r["best"]) for r in rows]
+    assert all(b1 <= b0 for b0, b1 in zip(best, best[1:], strict=False))  # elitism
+    trainer, period = _run_trainer(out)
+    brain = Brain.load(out / "best.json")
+    ev, _ = trainer.evaluate([brain.weights], [builtin("straight")], period)
+    assert ev.mean_distance[0] - 500 * ev.completion[0] == min(best)
+    assert float(rows[-1]["best_mean_distance"]) == ev.mean_distance[0]
+    done = subprocess.run(_train_cmd(genome_file, tmp_path / "bad", "--set",
+                                     "stage2.objective=closest"),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "stage2.objective" in done.stderr

@@ -171,6 +171,13 @@ class Stage2Config:
     # end a training flight at its heading failure (cheaper); off, as the paper:
     # the flight goes on, so a failure's mean f (eq. 13) covers the whole period
     abort_heading_failures: bool = False
+    # what the optimizer minimises: "paper" (eq. 12 in the groups of eq. 13) or
+    # "distance" (mean distance to the path - completion_weight x completion,
+    # blow-ups still + penalty_blowup): the paper's groups put almost every
+    # early controller in one flat group; this one ranks them by how close
+    # they fly (RESULTS.md, third session)
+    objective: str = "paper"
+    completion_weight: float = field(default=1000.0, metadata=_rng(0.0, 1e9))  # m
     path_glide_ratio: float = field(default=6.0, metadata=_rng(0.0, 1e3))
     random_difficulty: float = field(default=0.5, metadata=_rng(0.0, 1.0))
 
@@ -274,6 +281,9 @@ class Config:
         if self.stage2.optimizer not in ("ga", "cmaes"):
             raise ConfigError(f"stage2.optimizer = {self.stage2.optimizer!r}: expected "
                               "'ga' or 'cmaes'")
+        if self.stage2.objective not in ("paper", "distance"):
+            raise ConfigError(f"stage2.objective = {self.stage2.objective!r}: expected "
+                              "'paper' or 'distance'")
         if self.stage2.gyro not in ("rate", "gravity"):
             raise ConfigError(f"stage2.gyro = {self.stage2.gyro!r}: expected 'rate' or "
                               "'gravity'")

@@ -129,6 +129,16 @@ class Trainer:
         return Evaluation(np.array(fit), groups, np.array(comp), np.array(dist)), results
 
 
+def objective(ev: Evaluation, st) -> np.ndarray:
+    """What the optimizer minimises (config `stage2.objective`): eq. 12-13's
+    path fitness, or mean distance - completion_weight x completion with the
+    blow-up penalty Q kept."""
+    if st.objective == "paper":
+        return ev.fitness
+    blown = np.array([g == "blowup" for g in ev.groups], dtype=np.float64)
+    return ev.mean_distance - st.completion_weight * ev.completion + st.penalty_blowup * blown
+
+
 def generation_paths(spec: str, cfg: Config, seed: int, generation: int) -> list[Path]:
     """The training paths of one generation: a fixed path, or K fresh random ones."""
     st = cfg.stage2
@@ -243,13 +253,14 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
             paths = [path_file] if path_file is not None else \
                 generation_paths(paths_spec, cfg, seed, generation)
             ev, _ = trainer.evaluate(population, paths, check_time)
+            score = objective(ev, st)
             survivors = ev.groups.count("survivor")
-            i_best = int(np.argmin(ev.fitness))
+            i_best = int(np.argmin(score))
             gen_best_w = population[i_best].copy()
-            if best_stale or ev.fitness[i_best] <= best_f:
-                best_w, best_f = gen_best_w, float(ev.fitness[i_best])
-            row = {"generation": generation, "best": float(ev.fitness[i_best]),
-                   "mean": float(np.mean(ev.fitness)), "median": float(np.median(ev.fitness)),
+            if best_stale or score[i_best] <= best_f:
+                best_w, best_f = gen_best_w, float(score[i_best])
+            row = {"generation": generation, "best": float(score[i_best]),
+                   "mean": float(np.mean(score)), "median": float(np.median(score)),
                    "survivors": survivors,
                    "heading_failures": ev.groups.count("heading_failure"),
                    "blowups": ev.groups.count("blowup"), "check_time": check_time,
@@ -259,12 +270,11 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
             history.append(row)
             Brain(genome, layout, gen_best_w).save(run.generation_path(generation))
             if es is not None:
-                es.tell([np.asarray(w) for w in population], list(ev.fitness))
-                fitness_log.append([float(f) for f in ev.fitness])
+                es.tell([np.asarray(w) for w in population], list(score))
+                fitness_log.append([float(f) for f in score])
                 population = []
             else:
-                off = ga.next_generation(population, list(-ev.fitness), rng, variation,
-                                         breeding)
+                off = ga.next_generation(population, list(-score), rng, variation, breeding)
                 population = off.population
             new_check = next_check_time(check_time, survivors, len(ev.fitness), period,
                                         st.check_alpha)
