@@ -351,7 +351,7 @@ def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
         assert np.abs(end - start).mean() > 3.0
         assert np.abs(end - start).max(axis=-1).__gt__(60).sum() > 500
         proc.send_signal(signal.SIGINT)  # Ctrl-C
-        assert proc.wait(timeout=30) == 0
+        assert proc.wait(timeout=120) == 0  # a hang guard: a loaded 2-core CI box took > 30 s
         out.wait_for("stopped", timeout=5)
     finally:
         if proc.poll() is None:
