@@ -143,6 +143,10 @@ def main() -> None:
         wr.writerows(rows)
     print(f"best: completion {best[2]:.3f}, mean distance {best[3]:.1f} m, "
           f"{time.time() - t0:.0f} s -> {a.out / 'law.json'}")
+    keys = (f"--set stage2.gyro=gravity --set stage2.hidden_ratio={HIDDEN_RATIO} "
+            f"--set sim.speed={a.speed:g} --set stage2.path_glide_ratio={a.glide_ratio:g}")
+    print(f"fly it: patagia simulate {a.creature} --brain {a.out / 'law.json'} --path {a.path} "
+          f"--seconds {steps * cfg.sim.control_dt:g} {keys} --json")
 
 
 if __name__ == "__main__":
