@@ -351,7 +351,7 @@ def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
         assert np.abs(end - start).mean() > 3.0
         assert np.abs(end - start).max(axis=-1).__gt__(60).sum() > 500
         proc.send_signal(signal.SIGINT)  # Ctrl-C
-        assert proc.wait(timeout=120) == 0  # a hang guard: a loaded 2-core CI box took > 30 s
+        assert proc.wait(timeout=30) == 0
         out.wait_for("stopped", timeout=5)
     finally:
         if proc.poll() is None:
@@ -360,3 +360,28 @@ def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
         if proc.stdout:
             proc.stdout.close()
 
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("inherited", [signal.SIG_DFL, signal.SIG_IGN])
+def test_ctrl_c_stops_the_viewer_even_when_started_with_sigint_ignored(tmp_path, cfg, inherited):
+    """A background job of a non-interactive shell starts with SIGINT ignored, so
+    Python never raises KeyboardInterrupt: the viewer must handle SIGINT itself."""
+    genome = tmp_path / "genome.json"
+    genome.write_text(random_genome(np.random.default_rng(SEED), cfg.genome).to_json())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "patagia.cli", "view", str(genome), "--port", str(_free_port()),
+         "--seconds", "1", "--paused"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        preexec_fn=lambda: signal.signal(signal.SIGINT, inherited))
+    try:
+        out = _Lines(proc)
+        out.wait_for("Ctrl-C to stop", timeout=90)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        out.wait_for("stopped", timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -604,13 +604,19 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
         import viser
     except ImportError:
         raise UsageError("patagia view needs viser: pip install viser") from None
+    stop = threading.Event()
+    # SIGINT (Ctrl-C) and SIGTERM both stop the loop, from before the server
+    # starts. SIGINT is handled here, not left to Python's KeyboardInterrupt,
+    # which never comes when the viewer was started with SIGINT ignored (a
+    # background job of a non-interactive shell)
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)} \
+        if threading.current_thread() is threading.main_thread() else {}
     try:
         server = viser.ViserServer(host=host, port=port, label="patagia", verbose=False)
     except OSError as e:
+        _restore(previous)
         raise UsageError(f"cannot serve on {host}:{port}: {e.strerror or e}") from None
-    stop = threading.Event()
-    previous = signal.signal(signal.SIGTERM, lambda *_: stop.set()) \
-        if threading.current_thread() is threading.main_thread() else None
     try:
         server.scene.set_up_direction("+z")
         server.scene.set_background_image(sky_image(), format="png")
@@ -635,9 +641,13 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
         pass
     finally:
         server.stop()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        _restore(previous)
     announce("patagia view: stopped")
+
+
+def _restore(handlers: dict) -> None:
+    for sig, handler in handlers.items():
+        signal.signal(sig, handler)
 
 
 # -------------------------------------------------------------------- CLI
