@@ -273,6 +273,20 @@ class _Lines:
         raise AssertionError(f"no {text!r} within {timeout} s; output: {''.join(self.seen)}")
 
 
+def _ctrl_c_stops(proc: subprocess.Popen, out: _Lines) -> None:
+    proc.send_signal(signal.SIGINT)  # Ctrl-C
+    assert proc.wait(timeout=30) == 0
+    out.wait_for("stopped", timeout=5)
+
+
+def _reap(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    if proc.stdout:
+        proc.stdout.close()
+
+
 @pytest.mark.timeout(240)
 def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
     from playwright.sync_api import sync_playwright
@@ -350,15 +364,9 @@ def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
         assert np.abs(again - start).mean() < 2.0
         assert np.abs(end - start).mean() > 3.0
         assert np.abs(end - start).max(axis=-1).__gt__(60).sum() > 500
-        proc.send_signal(signal.SIGINT)  # Ctrl-C
-        assert proc.wait(timeout=30) == 0
-        out.wait_for("stopped", timeout=5)
+        _ctrl_c_stops(proc, out)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if proc.stdout:
-            proc.stdout.close()
+        _reap(proc)
 
 
 
@@ -378,10 +386,6 @@ def test_ctrl_c_stops_the_viewer_even_when_started_with_sigint_ignored(tmp_path,
     try:
         out = _Lines(proc)
         out.wait_for("Ctrl-C to stop", timeout=90)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
-        out.wait_for("stopped", timeout=5)
+        _ctrl_c_stops(proc, out)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        _reap(proc)
