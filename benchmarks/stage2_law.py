@@ -74,7 +74,6 @@ def main() -> None:
     from patagia.brain import Brain
     from patagia.cli import load_creature_genome
     from patagia.config import Config
-    from patagia.develop import develop
     from patagia.paths import resolve
     from patagia.stage2 import Trainer
     from patagia.stage2 import objective as stage2_objective
@@ -104,8 +103,8 @@ def main() -> None:
                        ("stage2.objective", "distance")):
         cfg.set(key, value)
     genome = load_creature_genome(a.creature, cfg)
-    names = develop(genome, cfg).joint_names
     trainer = Trainer(cfg, genome, a.workers)
+    names = trainer.creature.joint_names  # the trainer has developed it already
     layout = trainer.layout
     if layout.n_hidden < 6:
         raise SystemExit(f"the law needs 6 hidden neurons, this creature's layout has "

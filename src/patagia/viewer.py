@@ -637,8 +637,6 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
             now = time.perf_counter()
             viewer.tick(now - last)
             last = now
-    except KeyboardInterrupt:
-        pass
     finally:
         server.stop()
         _restore(previous)
