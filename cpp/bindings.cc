@@ -233,6 +233,7 @@ NB_MODULE(_core, m) {
       .def_rw("check_time", &EpisodeSettings::check_time)
       .def_rw("reach_distance", &EpisodeSettings::reach_distance)
       .def_rw("abort_on_heading_failure", &EpisodeSettings::abort_on_heading_failure)
+      .def_rw("end_at_path_end", &EpisodeSettings::end_at_path_end)
       .def_rw("cycle_min", &EpisodeSettings::cycle_min)
       .def_rw("cycle_max", &EpisodeSettings::cycle_max)
       .def_rw("tail_bend_min", &EpisodeSettings::tail_bend_min)

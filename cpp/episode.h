@@ -38,7 +38,8 @@ struct Creature {
   double mass = 1.0;             // total mass, kg
 };
 
-enum class EndReason { kTimeout = 0, kGround = 1, kBlowup = 2, kCulled = 3 };
+// kPathEnd: a stage-2 flight passed its path's last point (end_at_path_end)
+enum class EndReason { kTimeout = 0, kGround = 1, kBlowup = 2, kCulled = 3, kPathEnd = 4 };
 
 struct EpisodeSettings {
   double control_dt = 0.05;  // control and fitness step, s (the paper's step)
@@ -60,6 +61,7 @@ struct EpisodeSettings {
   double check_time = 0.0;                   // heading checked while t <= check_time
   double reach_distance = 20.0;              // completion counts path points passed this close
   bool abort_on_heading_failure = false;     // true: end the flight at the failure
+  bool end_at_path_end = true;               // end the flight once the path is done
   double cycle_min = 0.2, cycle_max = 0.6;   // D output: D0 + o * (max - min) / 2, clipped
   double tail_bend_min = -0.5235987755982988, tail_bend_max = 0.5235987755982988;
   double tail_twist_max = 0.5235987755982988;

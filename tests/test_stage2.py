@@ -252,6 +252,39 @@ def test_completion_counts_only_the_path_passed_close_by():
     assert anywhere.completion > straight_leg + 0.15  # the nearest point ran on
 
 
+def test_a_flight_ends_when_its_path_is_done():
+    """The glider with zero weights flies straight on; on a 200 m path its flight
+    ends at the first step whose closest point is the path's end, and is the
+    same flight as the fixed-period one up to there."""
+    from patagia.genome import Genome
+
+    cfg = Config()
+    root = FilePath(__file__).resolve().parents[1]
+    g = Genome.from_dict(json.loads((root / "examples" / "glider.json").read_text()),
+                         cfg.genome)
+    c = develop(g, cfg)
+    z = zero_brain(Layout.for_genome(g, 0.1))
+    short = Path("short", [[0.0, 0.0, 0.0], [200.0, 0.0, -30.0]])  # its glide slope
+    world = short.world(ALT)
+    s = episode_settings(cfg, steps=300, record=True)
+    s.speed = 27.0  # its trim speed: no phugoid
+    assert cfg.stage2.end_at_path_end and s.end_at_path_end
+    done = fly([c], s, 1, [z], [short.core(ALT)])[0]
+    s.end_at_path_end = False
+    on = fly([c], s, 1, [z], [short.core(ALT)])[0]
+    assert on.end_reason == "timeout" and on.steps == 300
+    assert done.end_reason == "path_end" and 50 < done.steps < 300
+    assert done.group == "survivor" and done.completion == 1.0
+    n = len(done.recording["qpos"])
+    np.testing.assert_array_equal(done.recording["qpos"], on.recording["qpos"][:n])
+    pos, _ = body_states(c, done.recording)
+    arcs = [_closest(world, x)[2] for x in pos]
+    assert arcs[-1] == pytest.approx(short.length) and arcs[-2] < short.length - 1e-6
+    # flying on past the end only adds the distance to the end point
+    assert on.mean_path_distance > done.mean_path_distance
+    assert on.max_path_distance > 3 * done.max_path_distance
+
+
 def test_fitness_signs_closer_and_faster_is_better(creature, layout):
     cfg = Config()
     z = zero_brain(layout)

@@ -171,6 +171,10 @@ class Stage2Config:
     # end a training flight at its heading failure (cheaper); off, as the paper:
     # the flight goes on, so a failure's mean f (eq. 13) covers the whole period
     abort_heading_failures: bool = False
+    # end a flight when its closest path point is the path's last point: the
+    # path is done, and flying on would add the distance to that end point to
+    # the mean distance and to eq. 12 (docs/model.md); false: the fixed period
+    end_at_path_end: bool = True
     # what the optimizer minimises: "paper" (eq. 12 in the groups of eq. 13) or
     # "distance" (mean distance to the path - completion_weight x completion,
     # blow-ups still + penalty_blowup): the paper's groups put almost every

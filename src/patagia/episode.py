@@ -12,7 +12,7 @@ from . import _core
 from .config import Config
 from .develop import Creature
 
-END_REASONS = ("timeout", "ground", "blowup", "culled")
+END_REASONS = ("timeout", "ground", "blowup", "culled", "path_end")
 GROUPS = ("survivor", "heading_failure", "blowup")
 
 
@@ -22,7 +22,7 @@ class Result:
 
     fitness: float
     time_aloft: float
-    end_reason: str           # timeout, ground, blowup or culled
+    end_reason: str           # timeout, ground, blowup, culled or path_end
     distance_forward: float   # m along the start's forward axis (+x)
     mean_speed: float         # m/s
     mean_sink_rate: float     # mean vertical velocity, m/s; negative means descending
@@ -92,6 +92,7 @@ def episode_settings(cfg: Config, steps: int | None = None, record: bool = False
     s.gyro_scale = st.gyro_scale
     s.gyro_gravity = st.gyro == "gravity"
     s.abort_on_heading_failure = st.abort_heading_failures
+    s.end_at_path_end = st.end_at_path_end
     return s
 
 
