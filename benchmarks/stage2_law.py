@@ -81,7 +81,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--creature", default="examples/glider_aileron.json")
-    ap.add_argument("--path", default="left")
+    ap.add_argument("--path", nargs="+", default=["left"],
+                    help="training paths; with several, the objective is their mean")
     ap.add_argument("--glide-ratio", type=float, default=6.0)
     ap.add_argument("--speed", type=float, default=27.0, help="start speed, m/s")
     ap.add_argument("--cruise", type=float, default=26.0,
@@ -95,6 +96,8 @@ def main() -> None:
     ap.add_argument("--start", type=Path, help="parameters to start from (law.npy)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--set", action="append", default=[], metavar="K=V",
+                    help="further config overrides, as for patagia")
     a = ap.parse_args()
 
     cfg = Config()
@@ -102,6 +105,7 @@ def main() -> None:
                        ("sim.speed", a.speed), ("stage2.path_glide_ratio", a.glide_ratio),
                        ("stage2.objective", "distance")):
         cfg.set(key, value)
+    cfg.apply_overrides(a.set)
     genome = load_creature_genome(a.creature, cfg)
     trainer = Trainer(cfg, genome, a.workers)
     names = trainer.creature.joint_names  # the trainer has developed it already
@@ -109,8 +113,9 @@ def main() -> None:
     if layout.n_hidden < 6:
         raise SystemExit(f"the law needs 6 hidden neurons, this creature's layout has "
                          f"{layout.n_hidden}")
-    path = resolve(a.path, a.glide_ratio)
-    steps = a.steps or int(path.length / a.cruise / cfg.sim.control_dt)
+    paths = [resolve(p, a.glide_ratio) for p in a.path]
+    longest = max(p.length for p in paths)
+    steps = a.steps or int(longest / a.cruise / cfg.sim.control_dt)
     x0 = np.load(a.start) if a.start else np.zeros(N_PARAMS)
     es = cma.CMAEvolutionStrategy(x0, a.sigma, {"popsize": a.popsize, "seed": a.seed,
                                                 "verbose": -9})
@@ -121,7 +126,7 @@ def main() -> None:
     for gen in range(a.generations):
         xs = es.ask()
         ev, _ = trainer.evaluate([law_weights(x, layout, names, a.aileron_segment) for x in xs],
-                                 [path], check_time=steps * cfg.sim.control_dt, steps=steps)
+                                 paths, check_time=steps * cfg.sim.control_dt, steps=steps)
         objective = stage2_objective(ev, cfg.stage2)
         es.tell(xs, list(objective))
         i = int(np.argmin(objective))
@@ -143,8 +148,9 @@ def main() -> None:
     print(f"best: completion {best[2]:.3f}, mean distance {best[3]:.1f} m, "
           f"{time.time() - t0:.0f} s -> {a.out / 'law.json'}")
     keys = (f"--set stage2.gyro=gravity --set stage2.hidden_ratio={HIDDEN_RATIO} "
-            f"--set sim.speed={a.speed:g} --set stage2.path_glide_ratio={a.glide_ratio:g}")
-    print(f"fly it: patagia simulate {a.creature} --brain {a.out / 'law.json'} --path {a.path} "
+            f"--set sim.speed={a.speed:g} --set stage2.path_glide_ratio={a.glide_ratio:g}"
+            + "".join(f" --set {kv}" for kv in a.set))
+    print(f"fly it: patagia simulate {a.creature} --brain {a.out / 'law.json'} --path {a.path[0]} "
           f"--seconds {steps * cfg.sim.control_dt:g} {keys} --json")
 
 
