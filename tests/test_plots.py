@@ -238,9 +238,9 @@ def test_outputs_figure_draws_the_recorded_outputs_targets_and_tail_pose(stage2_
     rec = result.recording
     fig = plots.outputs_figure(creature, result)
     ax_s, ax_p, ax_q, ax_t = fig.axes[:4]
-    dofs = plots.output_dofs(creature)
-    assert [creature.joint_names[a] for a in dofs] == ["L0_theta", "R0_theta", "L0_psi",
-                                                        "R0_psi"]
+    assert [creature.joint_names[a] for a in plots.output_dofs(creature)] == [
+        "L0_theta", "R0_theta", "L0_psi", "R0_psi"]
+    dofs = plots.output_dofs(creature, rec["target"])
     assert len(rec["time"]) == 81  # 4 s: shorter than the window, all of it is shown
     for k, a in enumerate(dofs):
         np.testing.assert_allclose(ax_s.get_lines()[k].get_ydata(), rec["outputs"][:, 2 * a])
@@ -256,6 +256,18 @@ def test_outputs_figure_draws_the_recorded_outputs_targets_and_tail_pose(stage2_
     np.testing.assert_allclose(rec["tail_pose"][0], [tail.bend, 0.0, tail.spread])
     assert np.ptp(rec["tail_pose"][:, 1]) > 0
     assert np.any(rec["outputs"][1:, 2 * dofs[0]] != 0)
+
+
+def test_outputs_figure_shows_the_segment_that_moves(stage2_run):
+    """A glider steering with its tip spars (segment 1) is shown by them."""
+    _, creature, _, result = _flown(stage2_run)
+    names = creature.joint_names
+    targets = np.zeros((50, len(names)))
+    assert plots.output_dofs(creature, targets) == plots.output_dofs(creature)  # none moves
+    targets[10:, names.index("L1_theta")] = 0.04
+    targets[10:, names.index("R1_theta")] = -0.04
+    assert [names[a] for a in plots.output_dofs(creature, targets)] == [
+        "L1_theta", "R1_theta", "L1_psi", "R1_psi"]
 
 
 def test_output_window_is_where_the_shown_outputs_change():

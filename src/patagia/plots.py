@@ -269,12 +269,24 @@ DOF_STYLE = {("L", "theta"): ("tab:blue", "-"), ("R", "theta"): ("tab:red", "-")
              ("L", "psi"): ("tab:cyan", "--"), ("R", "psi"): ("tab:orange", "--")}
 
 
-def output_dofs(creature: Creature) -> list[int]:
-    """Actuators shown by the outputs figure: both wings' first segment, flap
-    (θ) and sweep (ψ) — left against right shows how the network steers."""
+def output_dofs(creature: Creature, targets: np.ndarray | None = None) -> list[int]:
+    """Actuators shown by the outputs figure: flap (θ) and sweep (ψ) of one
+    segment of both wings — left against right shows how the network steers.
+    The segment is the one whose recorded joint targets (rows × DOFs) move the
+    most, the first segment without a recording or when none moves: a glider
+    that steers with its tip spars is shown by its tip spars."""
     names = creature.joint_names
-    return [names.index(n) for n in ("L0_theta", "R0_theta", "L0_psi", "R0_psi")
-            if n in names]
+    segment, most = 0, 0.0
+    k = 0
+    while targets is not None and f"L{k}_theta" in names:
+        cols = [names.index(f"{side}{k}_{dof}") for side in "LR" for dof in ("theta", "psi")
+                if f"{side}{k}_{dof}" in names]
+        moved = float(np.ptp(targets[:, cols], axis=0).sum()) if len(targets) else 0.0
+        if moved > most:
+            segment, most = k, moved
+        k += 1
+    order = (f"L{segment}_theta", f"R{segment}_theta", f"L{segment}_psi", f"R{segment}_psi")
+    return [names.index(n) for n in order if n in names]
 
 
 def output_window(time: np.ndarray, outputs: np.ndarray, dofs: list[int],
@@ -308,7 +320,7 @@ def outputs_figure(creature: Creature, result: Result, width: float = OUTPUT_WIN
     outputs = np.asarray(rec["outputs"])[:n]
     targets = np.asarray(rec["target"])[:n]
     tail = np.asarray(rec["tail_pose"])[:n]
-    dofs = output_dofs(creature)
+    dofs = output_dofs(creature, targets)
     t0, t1 = output_window(time, outputs, dofs, width)
     keep = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
     t = time[keep]
