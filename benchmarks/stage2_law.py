@@ -75,14 +75,16 @@ def main() -> None:
     from patagia.cli import load_creature_genome
     from patagia.config import Config
     from patagia.paths import resolve
-    from patagia.stage2 import Trainer
+    from patagia.stage2 import Trainer, generation_paths, parse_paths_spec
     from patagia.stage2 import objective as stage2_objective
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--creature", default="examples/glider_aileron.json")
     ap.add_argument("--path", nargs="+", default=["left"],
-                    help="training paths; with several, the objective is their mean")
+                    help="training paths (built-in names or files; with several, the "
+                    "objective is their mean), or random:K for K fresh random paths a "
+                    "generation, as `patagia train --paths random:K`")
     ap.add_argument("--glide-ratio", type=float, default=6.0)
     ap.add_argument("--speed", type=float, default=27.0, help="start speed, m/s")
     ap.add_argument("--cruise", type=float, default=26.0,
@@ -113,9 +115,18 @@ def main() -> None:
     if layout.n_hidden < 6:
         raise SystemExit(f"the law needs 6 hidden neurons, this creature's layout has "
                          f"{layout.n_hidden}")
-    paths = [resolve(p, a.glide_ratio) for p in a.path]
-    longest = max(p.length for p in paths)
-    steps = a.steps or int(longest / a.cruise / cfg.sim.control_dt)
+    random_spec = a.path[0] if a.path[0].startswith("random:") else None
+    if random_spec:
+        parse_paths_spec(random_spec)
+
+    def training_paths(gen: int) -> list:
+        if random_spec:  # the trainer's own draw, so the held-out seeds stay unseen
+            return generation_paths(random_spec, cfg, a.seed, gen)
+        return [resolve(p, a.glide_ratio) for p in a.path]
+
+    def flight_steps(paths: list) -> int:
+        return a.steps or int(max(p.length for p in paths) / a.cruise / cfg.sim.control_dt)
+
     x0 = np.load(a.start) if a.start else np.zeros(N_PARAMS)
     es = cma.CMAEvolutionStrategy(x0, a.sigma, {"popsize": a.popsize, "seed": a.seed,
                                                 "verbose": -9})
@@ -125,6 +136,8 @@ def main() -> None:
     t0 = time.time()
     for gen in range(a.generations):
         xs = es.ask()
+        paths = training_paths(gen)
+        steps = flight_steps(paths)
         ev, _ = trainer.evaluate([law_weights(x, layout, names, a.aileron_segment) for x in xs],
                                  paths, check_time=steps * cfg.sim.control_dt, steps=steps)
         objective = stage2_objective(ev, cfg.stage2)
@@ -138,6 +151,8 @@ def main() -> None:
                      "mean_distance": float(ev.mean_distance[i]), "group": ev.groups[i],
                      "seconds": round(time.time() - t0, 1)})
         print(json.dumps(rows[-1]), flush=True)
+    if random_spec:  # each generation flew other paths: the search's mean, not a lucky draw
+        best = (np.nan, np.asarray(es.result.xfavorite), np.nan, np.nan)
     np.save(a.out / "law.npy", best[1])
     w = law_weights(best[1], layout, names, a.aileron_segment)
     Brain(genome, layout, w).save(a.out / "law.json")
@@ -145,12 +160,16 @@ def main() -> None:
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))
         wr.writeheader()
         wr.writerows(rows)
-    print(f"best: completion {best[2]:.3f}, mean distance {best[3]:.1f} m, "
-          f"{time.time() - t0:.0f} s -> {a.out / 'law.json'}")
+    what = "the search's mean (random paths)" if random_spec else \
+        f"best: completion {best[2]:.3f}, mean distance {best[3]:.1f} m"
+    print(f"{what}, {time.time() - t0:.0f} s -> {a.out / 'law.json'}")
     keys = (f"--set stage2.gyro=gravity --set stage2.hidden_ratio={HIDDEN_RATIO} "
             f"--set sim.speed={a.speed:g} --set stage2.path_glide_ratio={a.glide_ratio:g}"
             + "".join(f" --set {kv}" for kv in a.set))
-    print(f"fly it: patagia simulate {a.creature} --brain {a.out / 'law.json'} --path {a.path[0]} "
+    fly_path = "course" if random_spec else a.path[0]
+    if random_spec:
+        steps = flight_steps([resolve(fly_path, a.glide_ratio)])
+    print(f"fly it: patagia simulate {a.creature} --brain {a.out / 'law.json'} --path {fly_path} "
           f"--seconds {steps * cfg.sim.control_dt:g} {keys} --json")
 
 
