@@ -23,9 +23,13 @@ The search minimises `stage2.objective = "distance"` (mean distance to the
 path minus 1000 x completion): eq. 12-13 with their group penalties put almost
 every start in one flat group, on which the searches of RESULTS.md found nothing.
 
-    python benchmarks/stage2_law.py --out /tmp/law_left --path left --generations 30
-    python benchmarks/stage2_law.py --out /tmp/law_course --path course \
-        --glide-ratio 5 --start /tmp/law_left/law.npy --generations 40
+The course of RESULTS.md (fourth session), a curriculum of two searches; the
+target 5 s ahead (`stage2.target_time`) instead of 1 s damps the weave:
+
+    python benchmarks/stage2_law.py --out /tmp/law_left --path left --glide-ratio 5 \
+        --generations 40 --set stage2.target_time=5
+    python benchmarks/stage2_law.py --out /tmp/law_course --path course --glide-ratio 5 \
+        --generations 40 --start /tmp/law_left/law.npy --sigma 0.3 --set stage2.target_time=5
 """
 
 from __future__ import annotations
@@ -116,13 +120,16 @@ def main() -> None:
         raise SystemExit(f"the law needs 6 hidden neurons, this creature's layout has "
                          f"{layout.n_hidden}")
     random_spec = a.path[0] if a.path[0].startswith("random:") else None
+    if any(p.startswith("random:") for p in a.path) and len(a.path) > 1:
+        raise SystemExit("--path random:K trains on random paths alone")
     if random_spec:
         parse_paths_spec(random_spec)
+    glide = cfg.stage2.path_glide_ratio  # --glide-ratio, or a --set of it
 
     def training_paths(gen: int) -> list:
         if random_spec:  # the trainer's own draw, so the held-out seeds stay unseen
             return generation_paths(random_spec, cfg, a.seed, gen)
-        return [resolve(p, a.glide_ratio) for p in a.path]
+        return [resolve(p, glide) for p in a.path]
 
     def flight_steps(paths: list) -> int:
         return a.steps or int(max(p.length for p in paths) / a.cruise / cfg.sim.control_dt)
@@ -164,11 +171,11 @@ def main() -> None:
         f"best: completion {best[2]:.3f}, mean distance {best[3]:.1f} m"
     print(f"{what}, {time.time() - t0:.0f} s -> {a.out / 'law.json'}")
     keys = (f"--set stage2.gyro=gravity --set stage2.hidden_ratio={HIDDEN_RATIO} "
-            f"--set sim.speed={a.speed:g} --set stage2.path_glide_ratio={a.glide_ratio:g}"
+            f"--set sim.speed={a.speed:g} --set stage2.path_glide_ratio={glide:g}"
             + "".join(f" --set {kv}" for kv in a.set))
     fly_path = "course" if random_spec else a.path[0]
     if random_spec:
-        steps = flight_steps([resolve(fly_path, a.glide_ratio)])
+        steps = flight_steps([resolve(fly_path, glide)])
     print(f"fly it: patagia simulate {a.creature} --brain {a.out / 'law.json'} --path {fly_path} "
           f"--seconds {steps * cfg.sim.control_dt:g} {keys} --json")
 

@@ -299,7 +299,8 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
     if (s.record) record();
     if (x[2] <= 0.0) {
       end = EndReason::kGround;
-    } else if (path && s.end_at_path_end && closest.arc >= path->length()) {
+    } else if (path && s.end_at_path_end && path->length() > 0.0 &&
+               closest.arc >= path->length()) {
       end = EndReason::kPathEnd;  // the closest point is the path's end: it is done
     } else if (heading_failure && s.abort_on_heading_failure) {
       end = EndReason::kCulled;
