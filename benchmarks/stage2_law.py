@@ -72,6 +72,17 @@ def law_weights(p: np.ndarray, layout, names: list[str], segment: int) -> np.nda
     return np.concatenate([w1.ravel(), w2.ravel()])
 
 
+def tail_motion(flights: list, per_candidate: int) -> np.ndarray:
+    """Each candidate's mean tail motion a control step, degrees of bend + twist,
+    over its flights (in the trainer's order: candidate by candidate)."""
+    motion = []
+    for r in flights:
+        pose = np.degrees(np.asarray(r.recording["tail_pose"])[1:, :2])
+        motion.append(float(np.abs(np.diff(pose, axis=0)).sum(axis=1).mean())
+                      if len(pose) > 1 else 0.0)
+    return np.asarray(motion).reshape(-1, per_candidate).mean(axis=1)
+
+
 def main() -> None:
     import cma
 
@@ -102,6 +113,10 @@ def main() -> None:
     ap.add_argument("--start", type=Path, help="parameters to start from (law.npy)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--smooth", type=float, default=0.0, metavar="W",
+                    help="add W x the tail's mean motion a step (degrees of bend and "
+                    "twist) to the objective: the tail pose is set directly, at no cost, "
+                    "so without this a search may let it chatter")
     ap.add_argument("--set", action="append", default=[], metavar="K=V",
                     help="further config overrides, as for patagia")
     a = ap.parse_args()
@@ -145,9 +160,12 @@ def main() -> None:
         xs = es.ask()
         paths = training_paths(gen)
         steps = flight_steps(paths)
-        ev, _ = trainer.evaluate([law_weights(x, layout, names, a.aileron_segment) for x in xs],
-                                 paths, check_time=steps * cfg.sim.control_dt, steps=steps)
+        ev, flights = trainer.evaluate(
+            [law_weights(x, layout, names, a.aileron_segment) for x in xs], paths,
+            check_time=steps * cfg.sim.control_dt, steps=steps, record=a.smooth > 0)
         objective = stage2_objective(ev, cfg.stage2)
+        if a.smooth > 0:
+            objective = objective + a.smooth * tail_motion(flights, len(paths))
         es.tell(xs, list(objective))
         i = int(np.argmin(objective))
         if objective[i] < best[0]:
