@@ -48,8 +48,10 @@ OUTPUT_SCALE = 0.1  # a steady tail or aileron offset of a few degrees already t
 RATE = 20.0  # 1 / control step: a difference of g over one step as a rate
 
 
-def law_weights(p: np.ndarray, layout, names: list[str], segment: int) -> np.ndarray:
-    """The full weight vector of the structured law with parameters `p`."""
+def law_weights(p: np.ndarray, layout, names: list[str], segment: int,
+                keep_cycle: bool = False) -> np.ndarray:
+    """The full weight vector of the structured law with parameters `p`
+    (`keep_cycle`: leave the creature's own cycle duration, for a flapper)."""
     a, b, e, o1, c, d, f, o2, k, o3, q, q2 = p
     nu = layout.n_dofs
     jl, jr = names.index(f"L{segment}_theta"), names.index(f"R{segment}_theta")
@@ -68,7 +70,8 @@ def law_weights(p: np.ndarray, layout, names: list[str], segment: int) -> np.nda
     w2[2 * nu, 1] = o2 * OUTPUT_SCALE        # tail bend
     w2[2 * nu + 1, 2] = o3 * OUTPUT_SCALE    # tail twist
     w2[reg_y, 3], w2[reg_x, 4] = 2.0, 2.0
-    w2[2 * nu + 3, 5] = -10.0                # cycle duration: its minimum
+    if not keep_cycle:
+        w2[2 * nu + 3, 5] = -10.0            # cycle duration: its minimum
     return np.concatenate([w1.ravel(), w2.ravel()])
 
 
@@ -107,6 +110,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, help="flight steps (default: the path's length "
                     "at --cruise; the flight goes on past the path's end)")
     ap.add_argument("--aileron-segment", type=int, default=1)
+    ap.add_argument("--keep-cycle", action="store_true",
+                    help="keep the creature's own cycle duration (a flapping creature: the "
+                    "0.2 s minimum would triple its wingbeat); its scalings then change "
+                    "once a wingbeat")
     ap.add_argument("--generations", type=int, default=30)
     ap.add_argument("--popsize", type=int, default=16)
     ap.add_argument("--sigma", type=float, default=1.0)
@@ -161,7 +168,7 @@ def main() -> None:
         paths = training_paths(gen)
         steps = flight_steps(paths)
         ev, flights = trainer.evaluate(
-            [law_weights(x, layout, names, a.aileron_segment) for x in xs], paths,
+            [law_weights(x, layout, names, a.aileron_segment, a.keep_cycle) for x in xs], paths,
             check_time=steps * cfg.sim.control_dt, steps=steps, record=a.smooth > 0)
         objective = stage2_objective(ev, cfg.stage2)
         if a.smooth > 0:
@@ -179,7 +186,7 @@ def main() -> None:
     if random_spec:  # each generation flew other paths: the search's mean, not a lucky draw
         best = (np.nan, np.asarray(es.result.xfavorite), np.nan, np.nan)
     np.save(a.out / "law.npy", best[1])
-    w = law_weights(best[1], layout, names, a.aileron_segment)
+    w = law_weights(best[1], layout, names, a.aileron_segment, a.keep_cycle)
     Brain(genome, layout, w).save(a.out / "law.json")
     with open(a.out / "log.csv", "w", newline="") as f:
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))
