@@ -52,7 +52,8 @@ def law_weights(p: np.ndarray, layout, names: list[str], segment: int,
                 keep_cycle: bool = False) -> np.ndarray:
     """The full weight vector of the structured law with parameters `p`
     (`keep_cycle`: leave the creature's own cycle duration, for a flapper)."""
-    a, b, e, o1, c, d, f, o2, k, o3, q, q2 = p
+    a, b, e, o1, c, d, f, o2, k, o3, q, q2 = p[:N_PARAMS]
+    collective = p[N_PARAMS] if len(p) > N_PARAMS else 0.0  # --collective
     nu = layout.n_dofs
     jl, jr = names.index(f"L{segment}_theta"), names.index(f"R{segment}_theta")
     reg_y, reg_x = 2 * names.index("L0_psi") + 1, 2 * names.index("R0_psi") + 1  # phases
@@ -67,6 +68,8 @@ def law_weights(p: np.ndarray, layout, names: list[str], segment: int,
     w1[3, 7], w1[4, 6] = 2.0, 2.0   # bipolar sigmoid twice, x2 each: about g itself
     w1[5, layout.n_in - 1] = 10.0   # bias
     w2[2 * jl, 0], w2[2 * jr, 0] = o1 * OUTPUT_SCALE, -o1 * OUTPUT_SCALE
+    # the pitch unit on both sides alike: more (or less) of the segment's pose and beat
+    w2[2 * jl, 1] = w2[2 * jr, 1] = collective * OUTPUT_SCALE
     w2[2 * nu, 1] = o2 * OUTPUT_SCALE        # tail bend
     w2[2 * nu + 1, 2] = o3 * OUTPUT_SCALE    # tail twist
     w2[reg_y, 3], w2[reg_x, 4] = 2.0, 2.0
@@ -110,6 +113,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, help="flight steps (default: the path's length "
                     "at --cruise; the flight goes on past the path's end)")
     ap.add_argument("--aileron-segment", type=int, default=1)
+    ap.add_argument("--collective", action="store_true",
+                    help="a 13th weight: the pitch unit also scales the aileron segment's "
+                    "θ alike on both sides (lift and thrust in a banked turn)")
     ap.add_argument("--keep-cycle", action="store_true",
                     help="keep the creature's own cycle duration (a flapping creature: the "
                     "0.2 s minimum would triple its wingbeat); its scalings then change "
@@ -156,7 +162,11 @@ def main() -> None:
     def flight_steps(paths: list) -> int:
         return a.steps or int(max(p.length for p in paths) / a.cruise / cfg.sim.control_dt)
 
-    x0 = np.load(a.start) if a.start else np.zeros(N_PARAMS)
+    n_params = N_PARAMS + (1 if a.collective else 0)
+    x0 = np.zeros(n_params)
+    if a.start:  # a start without the collective weight gets it at zero
+        start = np.load(a.start)
+        x0[:min(n_params, len(start))] = start[:n_params]
     es = cma.CMAEvolutionStrategy(x0, a.sigma, {"popsize": a.popsize, "seed": a.seed,
                                                 "verbose": -9})
     a.out.mkdir(parents=True, exist_ok=True)
