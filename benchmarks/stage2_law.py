@@ -110,8 +110,8 @@ def main() -> None:
     ap.add_argument("--speed", type=float, default=27.0, help="start speed, m/s")
     ap.add_argument("--cruise", type=float, default=26.0,
                     help="speed that sets the default flight length, m/s")
-    ap.add_argument("--steps", type=int, help="flight steps (default: the path's length "
-                    "at --cruise; the flight goes on past the path's end)")
+    ap.add_argument("--steps", type=int, help="flight steps at most (default: the path's "
+                    "length at --cruise; a flight ends at its path's end)")
     ap.add_argument("--aileron-segment", type=int, default=1)
     ap.add_argument("--collective", action="store_true",
                     help="a 13th weight: the pitch unit also scales the aileron segment's "

@@ -56,6 +56,19 @@ def layout(creature):
     return Layout.for_genome(creature.genome, 0.5)
 
 
+@pytest.fixture(scope="module")
+def glider():
+    """The hand-made glider (examples/glider.json), developed: it flies straight
+    on with zero weights."""
+    from patagia.genome import Genome
+
+    cfg = Config()
+    root = FilePath(__file__).resolve().parents[1]
+    g = Genome.from_dict(json.loads((root / "examples" / "glider.json").read_text()),
+                         cfg.genome)
+    return develop(g, cfg)
+
+
 def zero_brain(layout: Layout) -> _core.Brain:
     return layout.core(np.zeros(layout.n_weights))
 
@@ -227,18 +240,13 @@ def test_path_fitness_equals_eq12_from_the_recording(creature, layout, name, wei
     assert 0.0 < r.completion < 1.0
 
 
-def test_completion_counts_only_the_path_passed_close_by():
+def test_completion_counts_only_the_path_passed_close_by(glider):
     """The hand-made glider flies straight on with zero weights; on 'left' the path
     turns away after 600 m. Completion counts the arc passed within reach_distance
     of the path, not the progress of the nearest point while flying elsewhere."""
-    from patagia.genome import Genome
-
     cfg = Config()
-    root = FilePath(__file__).resolve().parents[1]
-    g = Genome.from_dict(json.loads((root / "examples" / "glider.json").read_text()),
-                         cfg.genome)
-    c = develop(g, cfg)
-    lay = Layout.for_genome(g, 0.1)
+    c = glider
+    lay = Layout.for_genome(c.genome, 0.1)
     path = builtin("left")
     s = episode_settings(cfg, steps=1600)
     s.check_time = 0.0
@@ -252,18 +260,13 @@ def test_completion_counts_only_the_path_passed_close_by():
     assert anywhere.completion > straight_leg + 0.15  # the nearest point ran on
 
 
-def test_a_flight_ends_when_its_path_is_done():
+def test_a_flight_ends_when_its_path_is_done(glider):
     """The glider with zero weights flies straight on; on a 200 m path its flight
     ends at the first step whose closest point is the path's end, and is the
     same flight as the fixed-period one up to there."""
-    from patagia.genome import Genome
-
     cfg = Config()
-    root = FilePath(__file__).resolve().parents[1]
-    g = Genome.from_dict(json.loads((root / "examples" / "glider.json").read_text()),
-                         cfg.genome)
-    c = develop(g, cfg)
-    z = zero_brain(Layout.for_genome(g, 0.1))
+    c = glider
+    z = zero_brain(Layout.for_genome(c.genome, 0.1))
     short = Path("short", [[0.0, 0.0, 0.0], [200.0, 0.0, -30.0]])  # its glide slope
     world = short.world(ALT)
     s = episode_settings(cfg, steps=300, record=True)

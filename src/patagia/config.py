@@ -169,7 +169,7 @@ class Stage2Config:
     # (the unit down direction in body axes: roll and pitch), DESIGN.md §2.6
     gyro: str = "rate"
     # end a training flight at its heading failure (cheaper); off, as the paper:
-    # the flight goes on, so a failure's mean f (eq. 13) covers the whole period
+    # the flight goes on, so a failure's mean f (eq. 13) covers the rest of it
     abort_heading_failures: bool = False
     # end a flight when its closest path point is the path's last point: the
     # path is done, and flying on would add the distance to that end point to
