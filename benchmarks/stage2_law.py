@@ -19,6 +19,8 @@ direction g in body axes; H = 6 hidden neurons); only these connections are set:
 g_z feeds the pitch unit because it changes alike for a left and a right bank:
 a banked turn needs more lift, so more pitch. The creature must hold its tip
 spars off zero (examples/glider_aileron.json), or scaling them does nothing.
+With `--roll tail` the roll unit twists the tail instead, every step, where a
+scaling changes only once a cycle (a flapper's cycle is its wingbeat).
 The search minimises `stage2.objective = "distance"` (mean distance to the
 path minus 1000 x completion): eq. 12-13 with their group penalties put almost
 every start in one flat group, on which the searches of RESULTS.md found nothing.
@@ -49,9 +51,11 @@ RATE = 20.0  # 1 / control step: a difference of g over one step as a rate
 
 
 def law_weights(p: np.ndarray, layout, names: list[str], segment: int,
-                keep_cycle: bool = False) -> np.ndarray:
+                keep_cycle: bool = False, roll: str = "aileron") -> np.ndarray:
     """The full weight vector of the structured law with parameters `p`
-    (`keep_cycle`: leave the creature's own cycle duration, for a flapper)."""
+    (`keep_cycle`: leave the creature's own cycle duration, for a flapper;
+    `roll = "tail"`: the roll unit twists the tail instead of scaling the
+    aileron segments, so it acts every step rather than once a cycle)."""
     a, b, e, o1, c, d, f, o2, k, o3, q, q2 = p[:N_PARAMS]
     collective = p[N_PARAMS] if len(p) > N_PARAMS else 0.0  # --collective
     nu = layout.n_dofs
@@ -60,14 +64,18 @@ def law_weights(p: np.ndarray, layout, names: list[str], segment: int,
     w1 = np.zeros((layout.n_hidden, layout.n_in))
     w2 = np.zeros((layout.n_out, layout.n_hidden))
     prev = 9  # the previous outputs start at input 9
-    w1[0, 1], w1[0, 7], w1[0, prev + 2 * jl] = a, b + q * RATE, e
+    roll_out = 2 * nu + 1 if roll == "tail" else 2 * jl  # what the roll unit moves
+    w1[0, 1], w1[0, 7], w1[0, prev + roll_out] = a, b + q * RATE, e
     w1[0, prev + reg_y] = -q * RATE
     w1[1, 2], w1[1, 6], w1[1, 8] = c, d + q2 * RATE, f
     w1[1, prev + reg_x] = -q2 * RATE
     w1[2, 1] = k
     w1[3, 7], w1[4, 6] = 2.0, 2.0   # bipolar sigmoid twice, x2 each: about g itself
     w1[5, layout.n_in - 1] = 10.0   # bias
-    w2[2 * jl, 0], w2[2 * jr, 0] = o1 * OUTPUT_SCALE, -o1 * OUTPUT_SCALE
+    if roll == "tail":
+        w2[2 * nu + 1, 0] = o1 * OUTPUT_SCALE
+    else:
+        w2[2 * jl, 0], w2[2 * jr, 0] = o1 * OUTPUT_SCALE, -o1 * OUTPUT_SCALE
     # the pitch unit on both sides alike: more (or less) of the segment's pose and beat
     w2[2 * jl, 1] = w2[2 * jr, 1] = collective * OUTPUT_SCALE
     w2[2 * nu, 1] = o2 * OUTPUT_SCALE        # tail bend
@@ -113,6 +121,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, help="flight steps at most (default: the path's "
                     "length at --cruise; a flight ends at its path's end)")
     ap.add_argument("--aileron-segment", type=int, default=1)
+    ap.add_argument("--roll", choices=("aileron", "tail"), default="aileron",
+                    help="what the roll unit moves: the aileron segments' θ scalings "
+                    "(held a cycle) or the tail twist (set every step)")
     ap.add_argument("--collective", action="store_true",
                     help="a 13th weight: the pitch unit also scales the aileron segment's "
                     "θ alike on both sides (lift and thrust in a banked turn)")
@@ -178,7 +189,8 @@ def main() -> None:
         paths = training_paths(gen)
         steps = flight_steps(paths)
         ev, flights = trainer.evaluate(
-            [law_weights(x, layout, names, a.aileron_segment, a.keep_cycle) for x in xs], paths,
+            [law_weights(x, layout, names, a.aileron_segment, a.keep_cycle, a.roll)
+             for x in xs], paths,
             check_time=steps * cfg.sim.control_dt, steps=steps, record=a.smooth > 0)
         objective = stage2_objective(ev, cfg.stage2)
         if a.smooth > 0:
@@ -196,7 +208,7 @@ def main() -> None:
     if random_spec:  # each generation flew other paths: the search's mean, not a lucky draw
         best = (np.nan, np.asarray(es.result.xfavorite), np.nan, np.nan)
     np.save(a.out / "law.npy", best[1])
-    w = law_weights(best[1], layout, names, a.aileron_segment, a.keep_cycle)
+    w = law_weights(best[1], layout, names, a.aileron_segment, a.keep_cycle, a.roll)
     Brain(genome, layout, w).save(a.out / "law.json")
     with open(a.out / "log.csv", "w", newline="") as f:
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -240,7 +240,7 @@ def test_outputs_figure_draws_the_recorded_outputs_targets_and_tail_pose(stage2_
     ax_s, ax_p, ax_q, ax_t = fig.axes[:4]
     assert [creature.joint_names[a] for a in plots.output_dofs(creature)] == [
         "L0_theta", "R0_theta", "L0_psi", "R0_psi"]
-    dofs = plots.output_dofs(creature, rec["target"])
+    dofs = plots.output_dofs(creature, rec["target"], rec["outputs"])
     assert len(rec["time"]) == 81  # 4 s: shorter than the window, all of it is shown
     for k, a in enumerate(dofs):
         np.testing.assert_allclose(ax_s.get_lines()[k].get_ydata(), rec["outputs"][:, 2 * a])
@@ -268,6 +268,21 @@ def test_outputs_figure_shows_the_segment_that_moves(stage2_run):
     targets[10:, names.index("R1_theta")] = -0.04
     assert [names[a] for a in plots.output_dofs(creature, targets)] == [
         "L1_theta", "R1_theta", "L1_psi", "R1_psi"]
+
+
+def test_outputs_figure_shows_the_segment_the_network_moves(stage2_run):
+    """A flapper's largest stroke is its own gait: where the network's wing
+    outputs move, that segment is shown instead; with no output moving, the
+    targets decide."""
+    _, creature, _, result = _flown(stage2_run)
+    names = creature.joint_names
+    targets = np.zeros((50, len(names)))
+    targets[:, names.index("L1_psi")] = np.sin(np.arange(50))  # the gait's stroke
+    outputs = np.zeros((50, len(result.recording["outputs"][0])))
+    assert [names[a] for a in plots.output_dofs(creature, targets, outputs)][0] == "L1_theta"
+    outputs[20:, 2 * names.index("R0_psi") + 1] = 0.3  # a phase output of the root
+    assert [names[a] for a in plots.output_dofs(creature, targets, outputs)] == [
+        "L0_theta", "R0_theta", "L0_psi", "R0_psi"]
 
 
 def test_output_window_is_where_the_shown_outputs_change():

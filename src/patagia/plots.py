@@ -269,22 +269,36 @@ DOF_STYLE = {("L", "theta"): ("tab:blue", "-"), ("R", "theta"): ("tab:red", "-")
              ("L", "psi"): ("tab:cyan", "--"), ("R", "psi"): ("tab:orange", "--")}
 
 
-def output_dofs(creature: Creature, targets: np.ndarray | None = None) -> list[int]:
+def output_dofs(creature: Creature, targets: np.ndarray | None = None,
+                outputs: np.ndarray | None = None) -> list[int]:
     """Actuators shown by the outputs figure: flap (θ) and sweep (ψ) of one
     segment of both wings — left against right shows how the network steers.
-    The segment is the one whose recorded joint targets (rows × DOFs) move the
-    most, the first segment without a recording or when none moves: a glider
-    that steers with its tip spars is shown by its tip spars."""
+    The segment is the one whose network outputs (scaling and phase, rows ×
+    outputs) move the most: what the brain does. When no wing output moves,
+    it is the one whose recorded joint targets (rows × DOFs) move the most, and
+    the first segment without a recording or when none moves. A glider that
+    steers with its tip spars is shown by its tip spars; a flapper that steers
+    with its tail by its largest stroke."""
     names = creature.joint_names
-    segment, most = 0, 0.0
-    k = 0
-    while targets is not None and f"L{k}_theta" in names:
-        cols = [names.index(f"{side}{k}_{dof}") for side in "LR" for dof in ("theta", "psi")
-                if f"{side}{k}_{dof}" in names]
-        moved = float(np.ptp(targets[:, cols], axis=0).sum()) if len(targets) else 0.0
-        if moved > most:
-            segment, most = k, moved
-        k += 1
+
+    def most_moved(columns_of) -> int | None:
+        segment, most, k = None, 0.0, 0
+        while f"L{k}_theta" in names:
+            dofs = [names.index(f"{side}{k}_{dof}") for side in "LR"
+                    for dof in ("theta", "psi") if f"{side}{k}_{dof}" in names]
+            moved = columns_of(dofs)
+            if moved > most:
+                segment, most = k, moved
+            k += 1
+        return segment
+
+    segment = None
+    if outputs is not None and len(outputs):
+        segment = most_moved(lambda dofs: float(np.ptp(
+            outputs[:, [c for a in dofs for c in (2 * a, 2 * a + 1)]], axis=0).sum()))
+    if segment is None and targets is not None and len(targets):
+        segment = most_moved(lambda dofs: float(np.ptp(targets[:, dofs], axis=0).sum()))
+    segment = segment or 0
     order = (f"L{segment}_theta", f"R{segment}_theta", f"L{segment}_psi", f"R{segment}_psi")
     return [names.index(n) for n in order if n in names]
 
@@ -320,7 +334,7 @@ def outputs_figure(creature: Creature, result: Result, width: float = OUTPUT_WIN
     outputs = np.asarray(rec["outputs"])[:n]
     targets = np.asarray(rec["target"])[:n]
     tail = np.asarray(rec["tail_pose"])[:n]
-    dofs = output_dofs(creature, targets)
+    dofs = output_dofs(creature, targets, outputs)
     t0, t1 = output_window(time, outputs, dofs, width)
     keep = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
     t = time[keep]
