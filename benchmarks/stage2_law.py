@@ -12,7 +12,10 @@ direction g in body axes; H = 6 hidden neurons); only these connections are set:
     hidden 3, 4      <- g_y, g_x -> the phase outputs of the two root ψ joints,
                         whose held pose is zero (so the phase does nothing): read
                         back next step as previous outputs, they are g one step
-                        ago, and the rates above are differences of the two
+                        ago, and the rates above are differences of the two.
+                        On a creature that strokes its root ψ (a flapper) the
+                        phase also warps that stroke, left and right unalike,
+                        so the law is no longer odd in the lateral inputs
     hidden 5         <- bias -> cycle duration at its minimum, so the ailerons
                         (scalings, held for a cycle) change every 0.2 s
 
