@@ -220,6 +220,7 @@ NB_MODULE(_core, m) {
       .def_rw("kc", &EpisodeSettings::kc)
       .def_rw("altitude", &EpisodeSettings::altitude)
       .def_rw("speed", &EpisodeSettings::speed)
+      .def_rw("roll_rate", &EpisodeSettings::roll_rate)
       .def_rw("blowup_speed", &EpisodeSettings::blowup_speed)
       .def_rw("cull_step", &EpisodeSettings::cull_step)
       .def_rw("cull_threshold", &EpisodeSettings::cull_threshold)

@@ -121,6 +121,7 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
   mj_resetData(m, d);
   d->qpos[2] = s.altitude;
   d->qvel[0] = s.speed;
+  d->qvel[3] = s.roll_rate;  // free joint: angular velocity in the body frame
   mj_forward(m, d);
   std::vector<double> targets(nu, 0.0);
   AeroScratch aero_scratch;
@@ -361,6 +362,7 @@ double bare_steps(const Creature& c, const EpisodeSettings& s, int n) {
     mj_resetData(m, d);
     d->qpos[2] = s.altitude;
     d->qvel[0] = s.speed;
+    d->qvel[3] = s.roll_rate;
     const int todo = std::min(n - done, logged_steps);
     const auto t0 = std::chrono::steady_clock::now();
     for (int i = 0; i < todo; ++i) {

@@ -48,6 +48,7 @@ struct EpisodeSettings {
   double ka = 20.0, kb = 1.0, kc = 2.0;  // eq. 11 weights (Table 1)
   double altitude = 1000.0;  // start height, m
   double speed = 50.0;       // initial forward push, m/s
+  double roll_rate = 0.0;    // initial roll rate about the forward axis, rad/s
   double blowup_speed = 1000.0;  // any body faster than this: blow-up
   int cull_step = -1;        // control step of the interim cull; <0 disables
   double cull_threshold = -std::numeric_limits<double>::infinity();

@@ -103,6 +103,14 @@ def test_pyloop_flies_like_the_cpp_loop_for_two_seconds(creatures):
         _same(pyloop.run_episode(c, s), fly([c], s)[0], rtol=1e-6)
 
 
+def test_pyloop_flies_like_the_cpp_loop_with_a_start_roll_rate(creatures):
+    cfg = Config()
+    cfg.sim.roll_rate = 0.5
+    s = episode_settings(cfg, steps=40)
+    for c in creatures[:2]:
+        _same(pyloop.run_episode(c, s), fly([c], s)[0], rtol=1e-6)
+
+
 def test_pyloop_matches_the_cpp_loops_early_ends(creatures):
     cfg = Config()
     c = creatures[0]

@@ -201,6 +201,26 @@ def test_both_wings_are_treated_alike(cfg: Config) -> None:
         assert max(_asymmetry(r)) < 1e-9
 
 
+def test_a_start_roll_rate_is_the_bodys_and_mirrors(cfg: Config) -> None:
+    """`sim.roll_rate` starts the fuselage rolling about its forward axis (the
+    lateral disturbance that a symmetric flight never has); −r flies the mirror
+    image of +r: y, roll and yaw change sign, x and z do not."""
+    c = develop(glider(), cfg)
+    flights = {}
+    for r in (0.4, -0.4):
+        cfg.sim.roll_rate = r
+        flights[r] = flight(c, cfg, steps=100)
+    q_plus, q_minus = flights[0.4].recording["qpos"], flights[-0.4].recording["qpos"]
+    v_plus = flights[0.4].recording["qvel"]
+    assert v_plus[0, 3] == 0.4 and np.abs(v_plus[0, 4:6]).max() == 0.0
+    np.testing.assert_allclose(q_plus[:, [0, 2]], q_minus[:, [0, 2]], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(q_plus[:, 1], -q_minus[:, 1], rtol=0, atol=1e-9)
+    y_plus, y_minus = rotations(q_plus)[:, :, 1], rotations(q_minus)[:, :, 1]
+    np.testing.assert_allclose(y_plus[:, 2], -y_minus[:, 2], rtol=0, atol=1e-9)  # roll
+    np.testing.assert_allclose(y_plus[:, 0], -y_minus[:, 0], rtol=0, atol=1e-9)  # yaw
+    assert np.abs(y_plus[:, 2]).max() > 0.05  # it did roll
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "chaos, not a coding asymmetry: with the default torque limit (10x outboard weight) "
     "random gaits saturate their servos and the flailing wing chains are chaotic "

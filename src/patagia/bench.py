@@ -76,7 +76,7 @@ def _timed(fn: Callable[[], object], process: bool = False) -> tuple[float, floa
 def _start_state(creature: Creature, cfg: Config) -> tuple[mujoco.MjData, np.ndarray]:
     m = creature.model
     d = mujoco.MjData(m)
-    d.qpos[2], d.qvel[0] = cfg.sim.altitude, cfg.sim.speed
+    d.qpos[2], d.qvel[0], d.qvel[3] = cfg.sim.altitude, cfg.sim.speed, cfg.sim.roll_rate
     state = np.zeros((1, mujoco.mj_stateSize(m, _STATE)))
     mujoco.mj_getState(m, d, state[0], _STATE)
     return d, state
@@ -146,7 +146,7 @@ def _bare_python(creature: Creature, cfg: Config, substeps: int) -> Callable[[],
 
     def run() -> None:
         mujoco.mj_resetData(m, d)
-        d.qpos[2], d.qvel[0] = cfg.sim.altitude, cfg.sim.speed
+        d.qpos[2], d.qvel[0], d.qvel[3] = cfg.sim.altitude, cfg.sim.speed, cfg.sim.roll_rate
         step = mujoco.mj_step
         for _ in range(substeps):
             step(m, d)

@@ -83,6 +83,9 @@ class SimConfig:
     substep: float = field(default=0.005, metadata=_rng(1e-5, 0.1))  # physics step
     altitude: float = field(default=1000.0, metadata=_rng(0.0, 1e6))
     speed: float = field(default=50.0, metadata=_rng(0.0, 1e3))
+    # a lateral disturbance at the start (rad/s about the forward axis): the
+    # symmetric flight of 0 never tests whether a creature keeps its bank
+    roll_rate: float = field(default=0.0, metadata=_rng(-100.0, 100.0))
     gravity: float = field(default=9.81, metadata=_rng(0.0, 100.0))
     blowup_speed: float = field(default=1000.0, metadata=_rng(1.0, 1e6))
 

@@ -73,7 +73,7 @@ def episode_settings(cfg: Config, steps: int | None = None, record: bool = False
     s.substeps = cfg.sim.substeps
     s.steps = cfg.fitness.steps if steps is None else steps
     s.ka, s.kb, s.kc = cfg.fitness.ka, cfg.fitness.kb, cfg.fitness.kc
-    s.altitude, s.speed = cfg.sim.altitude, cfg.sim.speed
+    s.altitude, s.speed, s.roll_rate = cfg.sim.altitude, cfg.sim.speed, cfg.sim.roll_rate
     s.blowup_speed = cfg.sim.blowup_speed
     if cull_threshold is not None and math.isfinite(cull_threshold):
         s.cull_step = max(1, int(round(s.steps * cfg.fitness.cull_fraction)))

@@ -242,6 +242,7 @@ def run_episode(creature: Creature, settings: _core.EpisodeSettings,
     mujoco.mj_resetData(m, d)
     d.qpos[2] = s.altitude
     d.qvel[0] = s.speed
+    d.qvel[3] = s.roll_rate
     mujoco.mj_forward(m, d)
     b = pl.fuselage_body
     z0 = float(d.qpos[2])
