@@ -1,6 +1,7 @@
 """Lateral stability probe (RESULTS.md, fifth session): fly a creature on its
 own gait with the tail twist held at a small constant angle, no path feedback,
-and print its bank, yaw and sink over time. A spirally stable creature settles
+and print its bank, yaw and sink over time (or, with --twist 0 --roll-rate R,
+after a roll at the start). A spirally stable creature settles
 in a steady gentle turn; an unstable one rolls further and further until it
 dives. Stage 1 never sees this: its flights are mirror-symmetric.
 
@@ -38,12 +39,17 @@ def main() -> None:
     ap.add_argument("creature", help="genome JSON file or stage-1 run folder")
     ap.add_argument("--twist", type=float, default=0.75, help="held tail twist, degrees")
     ap.add_argument("--speed", type=float, default=35.0, help="start speed, m/s")
+    ap.add_argument("--roll-rate", type=float, default=0.0,
+                    help="start roll rate, rad/s (`sim.roll_rate`): with --twist 0, the "
+                    "probe of a disturbance that ends, where the held twist goes on")
     ap.add_argument("--seconds", type=float, default=100.0)
     ap.add_argument("--every", type=float, default=4.0, help="print every this many s")
     a = ap.parse_args()
 
     cfg = Config()
     cfg.set("sim.speed", a.speed)
+    cfg.set("sim.roll_rate", a.roll_rate)
+    cfg.set("stage2.end_at_path_end", False)  # the path only carries the brain
     genome = load_creature_genome(a.creature, cfg)
     trainer = Trainer(cfg, genome, 1)
     lay = trainer.layout
@@ -65,7 +71,8 @@ def main() -> None:
     rec = r.recording
     q, v, t = (np.asarray(rec[k]) for k in ("qpos", "qvel", "time"))
     tail = np.degrees(np.asarray(rec["tail_pose"])[-1, 1])
-    print(f"{a.creature}: tail twist held at {tail:.3f} deg, start {a.speed:g} m/s")
+    print(f"{a.creature}: tail twist held at {tail:.3f} deg, start {a.speed:g} m/s, "
+          f"rolling at {a.roll_rate:g} rad/s")
     print("| t (s) | altitude (m) | speed (m/s) | vertical speed (m/s) | bank (deg) | "
           "pitch (deg) | heading (deg) |")
     print("|---|---|---|---|---|---|---|")

@@ -107,7 +107,8 @@ def main() -> None:
     from patagia.cli import load_creature_genome
     from patagia.config import Config
     from patagia.paths import resolve
-    from patagia.stage2 import Trainer, generation_paths, parse_paths_spec
+    from patagia.stage2 import _GROUP_RANK as GROUP_RANK
+    from patagia.stage2 import Evaluation, Trainer, generation_paths, parse_paths_spec
     from patagia.stage2 import objective as stage2_objective
 
     ap = argparse.ArgumentParser()
@@ -119,6 +120,10 @@ def main() -> None:
                     "generation, as `patagia train --paths random:K`")
     ap.add_argument("--glide-ratio", type=float, default=6.0)
     ap.add_argument("--speed", type=float, default=27.0, help="start speed, m/s")
+    ap.add_argument("--speeds", type=float, nargs="+", metavar="V",
+                    help="fly every candidate from each of these start speeds (m/s) and "
+                    "score the mean, so the law does not hang on one start (default: "
+                    "--speed alone); the brain file's config keeps --speed")
     ap.add_argument("--cruise", type=float, default=26.0,
                     help="speed that sets the default flight length, m/s")
     ap.add_argument("--steps", type=int, help="flight steps at most (default: the path's "
@@ -156,6 +161,13 @@ def main() -> None:
     cfg.apply_overrides(a.set)
     genome = load_creature_genome(a.creature, cfg)
     trainer = Trainer(cfg, genome, a.workers)
+    trainers = [trainer]
+    if a.speeds:  # one trainer a start speed; each flies the same creature
+        trainers = []
+        for v in a.speeds:
+            at = Config.from_dict(cfg.to_dict())
+            at.set("sim.speed", v)
+            trainers.append(Trainer(at, genome, a.workers))
     names = trainer.creature.joint_names  # the trainer has developed it already
     layout = trainer.layout
     if layout.n_hidden < 6:
@@ -191,13 +203,24 @@ def main() -> None:
         xs = es.ask()
         paths = training_paths(gen)
         steps = flight_steps(paths)
-        ev, flights = trainer.evaluate(
-            [law_weights(x, layout, names, a.aileron_segment, a.keep_cycle, a.roll)
-             for x in xs], paths,
-            check_time=steps * cfg.sim.control_dt, steps=steps, record=a.smooth > 0)
-        objective = stage2_objective(ev, cfg.stage2)
-        if a.smooth > 0:
-            objective = objective + a.smooth * tail_motion(flights, len(paths))
+        weights = [law_weights(x, layout, names, a.aileron_segment, a.keep_cycle, a.roll)
+                   for x in xs]
+        objectives, evs = [], []
+        for tr in trainers:
+            ev, flights = tr.evaluate(weights, paths, check_time=steps * cfg.sim.control_dt,
+                                      steps=steps, record=a.smooth > 0)
+            objective = stage2_objective(ev, cfg.stage2)
+            if a.smooth > 0:
+                objective = objective + a.smooth * tail_motion(flights, len(paths))
+            objectives.append(objective)
+            evs.append(ev)
+        objective = np.mean(objectives, axis=0)
+        ev = evs[0] if len(evs) == 1 else Evaluation(
+            np.mean([e.fitness for e in evs], axis=0),
+            [max((e.groups[j] for e in evs), key=GROUP_RANK.__getitem__)
+             for j in range(len(xs))],
+            np.mean([e.completion for e in evs], axis=0),
+            np.mean([e.mean_distance for e in evs], axis=0))
         es.tell(xs, list(objective))
         i = int(np.argmin(objective))
         if objective[i] < best[0]:
