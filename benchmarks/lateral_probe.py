@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 
-def bank_and_yaw(quat: np.ndarray) -> tuple[float, float, float]:
+def attitude(quat: np.ndarray) -> tuple[float, float, float]:
     """Roll, pitch (positive nose down) and yaw in degrees of a w-x-y-z quaternion."""
     w, x, y, z = quat
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -78,7 +78,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     every = max(1, int(round(a.every / cfg.sim.control_dt)))
     for i in range(0, len(t), every):
-        roll, pitch, yaw = bank_and_yaw(q[i, 3:7])
+        roll, pitch, yaw = attitude(q[i, 3:7])
         print(f"| {t[i]:.1f} | {q[i, 2]:.1f} | {np.linalg.norm(v[i, :3]):.1f} | "
               f"{v[i, 2]:.1f} | {roll:.1f} | {pitch:.1f} | {yaw:.1f} |")
     print(f"end: {r.end_reason} at {r.time_aloft:.2f} s")

@@ -107,7 +107,6 @@ def main() -> None:
     from patagia.cli import load_creature_genome
     from patagia.config import Config
     from patagia.paths import resolve
-    from patagia.stage2 import _GROUP_RANK as GROUP_RANK
     from patagia.stage2 import Evaluation, Trainer, generation_paths, parse_paths_spec
     from patagia.stage2 import objective as stage2_objective
 
@@ -160,16 +159,13 @@ def main() -> None:
         cfg.set(key, value)
     cfg.apply_overrides(a.set)
     genome = load_creature_genome(a.creature, cfg)
-    trainer = Trainer(cfg, genome, a.workers)
-    trainers = [trainer]
-    if a.speeds:  # one trainer a start speed; each flies the same creature
-        trainers = []
-        for v in a.speeds:
-            at = Config.from_dict(cfg.to_dict())
-            at.set("sim.speed", v)
-            trainers.append(Trainer(at, genome, a.workers))
-    names = trainer.creature.joint_names  # the trainer has developed it already
-    layout = trainer.layout
+    trainers = []  # one a start speed; each flies the same creature
+    for v in a.speeds or [cfg.sim.speed]:
+        at = Config.from_dict(cfg.to_dict())
+        at.set("sim.speed", v)
+        trainers.append(Trainer(at, genome, a.workers))
+    names = trainers[0].creature.joint_names  # the trainers have developed it already
+    layout = trainers[0].layout
     if layout.n_hidden < 6:
         raise SystemExit(f"the law needs 6 hidden neurons, this creature's layout has "
                          f"{layout.n_hidden}")
@@ -215,12 +211,7 @@ def main() -> None:
             objectives.append(objective)
             evs.append(ev)
         objective = np.mean(objectives, axis=0)
-        ev = evs[0] if len(evs) == 1 else Evaluation(
-            np.mean([e.fitness for e in evs], axis=0),
-            [max((e.groups[j] for e in evs), key=GROUP_RANK.__getitem__)
-             for j in range(len(xs))],
-            np.mean([e.completion for e in evs], axis=0),
-            np.mean([e.mean_distance for e in evs], axis=0))
+        ev = Evaluation.mean(evs)
         es.tell(xs, list(objective))
         i = int(np.argmin(objective))
         if objective[i] < best[0]:

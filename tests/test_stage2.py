@@ -826,3 +826,17 @@ def test_distance_objective_ranks_by_mean_distance_and_completion(tmp_path, geno
                                      "stage2.objective=closest"),
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "stage2.objective" in done.stderr
+
+
+def test_evaluations_combine_as_means_and_the_worst_group():
+    from patagia.stage2 import Evaluation
+
+    a = Evaluation(np.array([1.0, 4.0]), ["survivor", "blowup"], np.array([1.0, 0.5]),
+                   np.array([2.0, 8.0]))
+    b = Evaluation(np.array([3.0, 0.0]), ["heading_failure", "survivor"],
+                   np.array([0.5, 0.5]), np.array([4.0, 2.0]))
+    m = Evaluation.mean([a, b])
+    np.testing.assert_array_equal(m.fitness, [2.0, 2.0])
+    np.testing.assert_array_equal(m.completion, [0.75, 0.5])
+    np.testing.assert_array_equal(m.mean_distance, [3.0, 5.0])
+    assert m.groups == ["heading_failure", "blowup"]

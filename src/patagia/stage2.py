@@ -84,6 +84,16 @@ class Evaluation:
     completion: np.ndarray
     mean_distance: np.ndarray
 
+    @staticmethod
+    def mean(evaluations: list[Evaluation]) -> Evaluation:
+        """The same candidates under several conditions: the mean of each figure
+        and the worst group, as `Trainer.evaluate` combines paths."""
+        groups = [max(gs, key=_GROUP_RANK.__getitem__)
+                  for gs in zip(*(e.groups for e in evaluations), strict=True)]
+        return Evaluation(np.mean([e.fitness for e in evaluations], axis=0), groups,
+                          np.mean([e.completion for e in evaluations], axis=0),
+                          np.mean([e.mean_distance for e in evaluations], axis=0))
+
 
 _GROUP_RANK = {"survivor": 0, "heading_failure": 1, "blowup": 2}
 
