@@ -389,3 +389,26 @@ def test_ctrl_c_stops_the_viewer_even_when_started_with_sigint_ignored(tmp_path,
         _ctrl_c_stops(proc, out)
     finally:
         _reap(proc)
+
+
+@pytest.mark.parametrize("stopped, code", [(True, 0), (False, 1)])
+def test_a_thread_left_running_does_not_hold_the_process_after_a_stop(stopped, code):
+    """viser's pool threads are not daemons, and Python's exit waits for them: the
+    watchdog a stop starts ends the process anyway, with 0 only when the viewer
+    had stopped, and the stacks of what still ran on stderr."""
+    script = (
+        "import threading\n"
+        "from patagia.viewer import _end_process_after\n"
+        "threading.Thread(target=threading.Event().wait, name='stuck').start()\n"
+        "stopped = threading.Event()\n"
+        f"{'stopped.set()' if stopped else 'pass'}\n"
+        "threading.Thread(target=_end_process_after, args=(0.5, stopped), daemon=True).start()\n"
+        "print('main done', flush=True)\n")
+    t0 = time.monotonic()
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=60)
+    assert time.monotonic() - t0 < 30
+    assert run.returncode == code
+    assert "main done" in run.stdout
+    assert "still running 0.5 s after the stop" in run.stderr
+    assert "Thread" in run.stderr and "wait" in run.stderr  # the stuck thread's stack

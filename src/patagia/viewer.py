@@ -50,6 +50,7 @@ SKY_TOP, SKY_HORIZON = (118, 164, 222), (226, 236, 246)
 CAMERA_DIRECTION = np.array([-1.0, 0.6, 0.42])  # from the creature: behind, left, above
 CAMERA_DISTANCE = 1.7    # creature spans
 TICK = 1.0 / 25.0        # s: the main loop's period
+STOP_GRACE = 15.0        # s: from Ctrl-C / SIGTERM to the process's end, at most
 SPEEDS = (0.1, 4.0)      # playback speed range (x real time)
 
 
@@ -604,12 +605,20 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
         import viser
     except ImportError:
         raise UsageError("patagia view needs viser: pip install viser") from None
-    stop = threading.Event()
+    stop, stopped = threading.Event(), threading.Event()
     # SIGINT (Ctrl-C) and SIGTERM both stop the loop, from before the server
     # starts. SIGINT is handled here, not left to Python's KeyboardInterrupt,
     # which never comes when the viewer was started with SIGINT ignored (a
-    # background job of a non-interactive shell)
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+    # background job of a non-interactive shell). The first one also starts a
+    # watchdog that ends the process if it outlives the stop by STOP_GRACE.
+
+    def request_stop(*_: Any) -> None:
+        if not stop.is_set():
+            stop.set()
+            threading.Thread(target=_end_process_after, args=(STOP_GRACE, stopped),
+                             daemon=True, name="patagia-stop-watchdog").start()
+
+    previous = {sig: signal.signal(sig, request_stop)
                 for sig in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
     try:
@@ -641,6 +650,27 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
         server.stop()
         _restore(previous)
     announce("patagia view: stopped")
+    stopped.set()
+
+
+def _end_process_after(seconds: float, stopped: threading.Event) -> None:
+    """End the process `seconds` after a stop was asked for, if it still runs:
+    exit code 0 when the viewer had `stopped`, 1 when it had not.
+
+    viser runs callbacks on a pool whose threads are not daemons, and Python's
+    exit waits for them; one caught in a callback when the server's event loop
+    stopped held a CI run's viewer past 30 s after Ctrl-C. A stop the user asked
+    for ends the process regardless: the viewer has nothing to save. The stuck
+    threads' stacks go to stderr, for a bug report."""
+    import faulthandler
+    import os
+
+    time.sleep(seconds)
+    print(f"patagia view: still running {seconds:g} s after the stop; ending it "
+          "(thread stacks follow)", file=sys.stderr, flush=True)
+    faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+    sys.stdout.flush()
+    os._exit(0 if stopped.is_set() else 1)
 
 
 def _restore(handlers: dict) -> None:
