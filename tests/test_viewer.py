@@ -272,11 +272,19 @@ class _Lines:
                 return line
         raise AssertionError(f"no {text!r} within {timeout} s; output: {''.join(self.seen)}")
 
+    def rest(self) -> str:
+        """All output so far, once the process has ended."""
+        time.sleep(0.5)  # the reader thread's last lines
+        while not self.q.empty():
+            self.seen.append(self.q.get())
+        return "".join(self.seen)
+
 
 def _ctrl_c_stops(proc: subprocess.Popen, out: _Lines) -> None:
     proc.send_signal(signal.SIGINT)  # Ctrl-C
-    assert proc.wait(timeout=30) == 0
+    code = proc.wait(timeout=30)
     out.wait_for("stopped", timeout=5)
+    assert code == 0, out.rest()
 
 
 def _reap(proc: subprocess.Popen) -> None:
