@@ -63,8 +63,11 @@ def table(out: Path) -> str:
     lines = ["| variant | seed | pop × gen | wall (s) | first aloft gen | 100 s: aloft (s) | "
              "end | forward speed (m/s) | sink rate (m/s) | servo W/kg |",
              "|---|---|---|---|---|---|---|---|---|---|"]
+    runs = {}  # a run flown again (resumed after it ended) keeps its last line
     for line in (out / "results.jsonl").read_text().splitlines():
         r = json.loads(line)
+        runs[r["variant"], r["seed"], r["population"], r["generations"]] = r
+    for _, r in sorted(runs.items()):
         lines.append(f"| {r['variant']} | {r['seed']} | {r['population']} × {r['generations']} | "
                      f"{r['wall_s']:.0f} | {r['first_aloft_gen']} | {r['time_aloft']:.1f} | "
                      f"{r['end_reason']} | {r['mean_speed']:.1f} | {r['mean_sink_rate']:.1f} | "
