@@ -54,8 +54,14 @@ def circle(radius: float, turns: float = 1.5, n: int = 2000):
     from patagia.paths import Path
 
     a = np.linspace(0.0, 2 * np.pi * turns, n)
-    w = np.stack([radius * np.sin(a), radius * (1 - np.cos(a)), 0 * a], axis=1)
+    w = np.stack([radius * np.sin(a), radius * (1 - np.cos(a)), np.zeros_like(a)], axis=1)
     return Path("circle", w)
+
+
+def steady_part(distances: np.ndarray, tau: float, dt: float = 0.05) -> np.ndarray:
+    """The distances of a circle's steady state: past its first third, and
+    before the target stops at the path's end (tau + 10 s from it)."""
+    return distances[len(distances) // 3: len(distances) - int((tau + 10.0) / dt)]
 
 
 def steady_offset(radius: float, lookahead: float) -> float:
@@ -78,9 +84,7 @@ def main() -> None:
     a = ap.parse_args()
     if a.check:
         for radius, speed, tau in ((300.0, 30.0, 3.0), (300.0, 30.0, 5.0), (500.0, 36.0, 4.0)):
-            d = pursue(circle(radius, turns=3.0), speed, tau, a.bank)
-            # steady: past the first turn, before the target stops at the path's end
-            steady = d[len(d) // 3: len(d) - int((tau + 10.0) / 0.05)]
+            steady = steady_part(pursue(circle(radius, turns=3.0), speed, tau, a.bank), tau)
             print(f"R {radius:g} m, v {speed:g} m/s, tau {tau:g} s: steady "
                   f"{steady.mean():.2f} ± {steady.std():.2f} m, closed form "
                   f"{steady_offset(radius, speed * tau):.2f} m")

@@ -342,14 +342,13 @@ def test_ideal_pursuit_of_the_target_cuts_a_circle_by_the_closed_form():
     pf = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(pf)
     radius, speed, tau, dt = 300.0, 30.0, 3.0, 0.01
-    d = pf.pursue(pf.circle(radius, turns=3.0), speed, tau, dt=dt)
-    steady = d[len(d) // 3: len(d) - int((tau + 10.0) / dt)]
+    steady = pf.steady_part(pf.pursue(pf.circle(radius, turns=3.0), speed, tau, dt=dt), tau, dt)
     assert steady.std() < 0.01
     assert steady.mean() == pytest.approx(pf.steady_offset(radius, speed * tau), rel=0.01)
     assert steady.mean() == pytest.approx(13.4, abs=0.1)
     # a lookahead twice as long cuts about four times as deep (L^2 / 2R when L << R)
-    d2 = pf.pursue(pf.circle(radius, turns=3.0), speed, 2 * tau, dt=dt)
-    steady2 = d2[len(d2) // 3: len(d2) - int((2 * tau + 10.0) / dt)]
+    steady2 = pf.steady_part(pf.pursue(pf.circle(radius, turns=3.0), speed, 2 * tau, dt=dt),
+                             2 * tau, dt)
     assert steady2.mean() / steady.mean() == pytest.approx(
         pf.steady_offset(radius, 2 * speed * tau) / pf.steady_offset(radius, speed * tau),
         rel=0.02)
