@@ -230,6 +230,56 @@ def test_resume_refuses_other_stages_and_changed_settings(reference, tmp_path, c
                      "ga.generations=2"]) == 2  # fewer than it already has
 
 
+# ------------------------------------------------------------------ --init
+def _sets(items: list[str]) -> list[str]:
+    return [a for s in items for a in ("--set", s)]
+
+
+def test_init_starts_from_a_runs_population_fittest_first_flown_under_the_new_config(
+        reference, tmp_path):
+    before = json.loads((reference / "checkpoint.json").read_text())
+    order = sorted(range(12), key=lambda k: -before["fitness"][k])
+    new = TINY + ["ga.population=16", "ga.generations=2", "stage1.energy=true",
+                  "stage1.settle=1.0"]
+    out = tmp_path / "from_run"
+    assert cli.main(["evolve", "--out", str(out), "--init", str(reference), "--seed", "5",
+                     "--quiet"] + _sets(new)) == 0
+    gen0 = json.loads((out / "checkpoint.prev.json").read_text())
+    assert gen0["generation"] == 0
+    assert gen0["population"][:12] == [before["population"][k] for k in order]
+    assert json.loads((out / "init.json").read_text()) == gen0["population"][:12]
+    for g in gen0["population"][12:]:  # the rest random, valid and new
+        Genome.from_dict(g)
+        assert g not in before["population"]
+    # flown again under the energy term, which the source run did not have
+    assert all(r["fitness"] < r["eq11"] for r in gen0["records"])
+    assert all(r["fitness"] == r["eq11"] for r in before["records"])
+    # the folder's init.json starts the same run again; a genome file starts one too
+    again = tmp_path / "from_init_json"
+    assert cli.main(["evolve", "--out", str(again), "--init", str(out / "init.json"),
+                     "--seed", "5", "--quiet"] + _sets(new)) == 0
+    assert history(again) == history(out) and run_files(again) == run_files(out)
+    one = tmp_path / "from_genome"
+    assert cli.main(["evolve", "--out", str(one), "--init", str(reference / "best.json"),
+                     "--quiet"] + _sets(TINY + ["ga.generations=1"])) == 0
+    first = json.loads((one / "checkpoint.json").read_text())["population"][0]
+    assert first == json.loads((reference / "best.json").read_text())
+
+
+def test_init_refuses_what_it_cannot_start_from(reference, tmp_path, capsys):
+    junk = tmp_path / "junk.json"
+    junk.write_text("[1, 2]")
+    for init, word in ((tmp_path / "none", "no such"), (junk, "junk.json"),
+                       (tmp_path, "meta.json")):
+        assert cli.main(["evolve", "--out", str(tmp_path / "run"), "--init", str(init),
+                         "--quiet"] + _sets(TINY)) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and word in err, err
+    assert cli.main(["evolve", "--out", str(reference), "--resume", "--init",
+                     str(reference)]) == 2
+    assert "--init" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------ energy term
 def _flight(z: np.ndarray, vx: np.ndarray, roll: np.ndarray | None = None,
             dt: float = 0.05) -> dict[str, np.ndarray]:

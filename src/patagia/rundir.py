@@ -8,6 +8,7 @@ Layout (JSON and CSV only, never pickle):
   checkpoint.json            the last finished generation (+ checkpoint.prev.json,
                              the one before), written atomically
   best.json, best.xml        the best genome and its MJCF, when the run is done
+  init.json                  stage 1 started from these genomes (`evolve --init`)
 A checkpoint carries a SHA-256 of its own content, so a truncated or
 corrupted file is refused and the previous one is used instead."""
 
@@ -31,7 +32,7 @@ VERSION = 1
 
 # files and folders a run writes; --overwrite removes only these
 RUN_FILES = ("meta.json", "config.toml", "history.csv", "checkpoint.json",
-             "checkpoint.prev.json", "best.json", "best.xml")
+             "checkpoint.prev.json", "best.json", "best.xml", "init.json")
 RUN_DIRS = ("generations",)
 
 

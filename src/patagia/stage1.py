@@ -8,6 +8,7 @@ checkpointed, so `patagia evolve --resume` continues a killed run exactly."""
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import statistics
 import sys
@@ -271,12 +272,39 @@ def _finish(run: RunDir, gen: Generation, cfg: Config) -> tuple[Genome, dict[str
     return best, gen.records[gen.best_index]
 
 
+def seed_population(source: str | Path, cfg: Config) -> list[Genome]:
+    """The genomes `patagia evolve --init` starts generation 0 from: a stage-1 run
+    folder's last finished population, fittest first; a genome file; or a JSON
+    list of genomes (a run folder's `init.json`)."""
+    p = Path(source)
+    if p.is_dir():
+        doc, _ = RunDir.open(p, STAGE).read_checkpoint(STAGE)
+        gen = _restore(doc, cfg, p)[0]
+        order = sorted(range(len(gen.population)), key=lambda k: -gen.fitness[k])
+        return [gen.population[k] for k in order]
+    try:
+        data = json.loads(p.read_text())
+    except OSError as e:
+        raise RunDirError(f"--init {source}: no such run folder or genome file "
+                          f"({e.strerror or e})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise RunDirError(f"--init {source}: not a genome file: {e}") from None
+    try:
+        return [Genome.from_dict(g, cfg.genome) for g in (data if isinstance(data, list)
+                                                          else [data])]
+    except GenomeError as e:
+        raise RunDirError(f"--init {source}: {e}") from None
+
+
 def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
            resume: bool = False, overwrite: bool = False, evaluator: Evaluator | None = None,
-           progress: bool = False) -> Evolution:
+           progress: bool = False, init: list[Genome] | None = None) -> Evolution:
     """Run (or resume) stage 1 into the run folder `out`.
 
-    `cfg.ga.generations` generations are evaluated, generation 0 being random.
+    `cfg.ga.generations` generations are evaluated, generation 0 being random, or
+    `init` (`seed_population`) then random genomes up to the population size:
+    flown again under `cfg`, so a population evolved under one fitness goes on
+    under another. The run folder keeps them in `init.json`.
     On resume the folder's config.toml is authoritative except for the keys in
     RESUMABLE_KEYS, which the caller may have changed in `cfg`."""
     out = Path(out)
@@ -306,6 +334,9 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
             (out / "best.xml").unlink(missing_ok=True)
     else:
         run = RunDir.create(out, STAGE, seed, overwrite=overwrite)
+        init = (init or [])[:size]
+        if init:
+            write_atomic(out / "init.json", json.dumps([g.to_dict() for g in init]) + "\n")
     write_atomic(out / "config.toml", cfg.dumps())
 
     evaluator = evaluator or LocalEvaluator(cfg, workers=workers, record=needs_recording(cfg))
@@ -327,7 +358,8 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
     with _Progress(total, planned, enabled=progress) as bar:
         if state is None:
             t0 = time.perf_counter()
-            population = [random_genome(rng, cfg.genome) for _ in range(size)]
+            population = init + [random_genome(rng, cfg.genome)
+                                 for _ in range(size - len(init))]
             records = _evaluate(evaluator, population, None, cfg, chunk,
                                 lambda n: bar.advance(n, 0))
             evaluations += len(population)
@@ -365,6 +397,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             if args.config:
                 raise UsageError("--config cannot be used with --resume: the run folder's "
                                  "config.toml is used")
+            if args.init:
+                raise UsageError("--init cannot be used with --resume: the run already "
+                                 "has its generations")
             run = RunDir.open(out, STAGE)
             meta = run.meta()
             seed = int(meta.get("seed", 0))
@@ -388,8 +423,10 @@ def cmd_evolve(args: argparse.Namespace) -> int:
 
             evaluator = RayEvaluator(cfg, args.ray, threads=args.workers,
                                      record=needs_recording(cfg))
+        init = seed_population(args.init, cfg) if args.init else None
         result = evolve(cfg, out, seed=seed, workers=args.workers, resume=args.resume,
-                        overwrite=args.overwrite, evaluator=evaluator, progress=not args.quiet)
+                        overwrite=args.overwrite, evaluator=evaluator, progress=not args.quiet,
+                        init=init)
     except RunDirError as e:
         raise UsageError(str(e)) from None
     rec = result.best_record
@@ -411,6 +448,9 @@ def register_cli(subparsers, common) -> None:
                       help="continue the run in DIR from its last finished generation")
     mode.add_argument("--overwrite", action="store_true",
                       help="replace the run in DIR (removes only run files)")
+    p.add_argument("--init", metavar="RUN_OR_GENOME", help="start generation 0 from this "
+                   "stage-1 run's last population (fittest first) or this genome file, "
+                   "then random genomes, all flown under this run's config")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
                    "('auto': the one started here; --workers threads per task)")
