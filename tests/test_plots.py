@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import shutil
+from pathlib import Path
 
 import imageio.v2 as imageio
 import numpy as np
@@ -140,6 +141,33 @@ def test_plot_reads_a_real_stage1_run_folder(tmp_path):
         _is_picture(out / f"{n}.png")
     h = plots.read_history(run / "history.csv")
     assert list(h["generation"]) == [0.0, 1.0]
+
+
+def test_plot_of_several_runs_compares_their_histories(tmp_path, genome_file, capsys):
+    runs = []
+    for seed in (1, 2):
+        run = tmp_path / f"seed{seed}"
+        assert main(["evolve", "--out", str(run), "--quiet", "--seed", str(seed), "--set",
+                     "ga.population=4", "--set", "ga.generations=2", "--set",
+                     "fitness.steps=20"]) == 0
+        runs.append(str(run))
+    out = tmp_path / "cmp"
+    assert main(["plot", *runs, "-o", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["compare.png"]
+    _is_picture(out / "compare.png")
+    # one line a run in each panel, the aloft count as a fraction of the population
+    h = [plots.read_history(Path(r) / "history.csv") for r in runs]
+    fig = plots.compare_figure([("a", h[0], 4), ("b", h[1], 4)], "stage1")
+    top, bottom = fig.axes
+    assert [ln.get_label() for ln in top.get_lines()] == ["a", "b"]
+    np.testing.assert_allclose(top.get_lines()[1].get_ydata(), h[1]["best"])
+    np.testing.assert_allclose(bottom.get_lines()[0].get_ydata(), h[0]["aloft"] / 4)
+    capsys.readouterr()
+    for args, word in ((runs, "-o"), (runs + [str(genome_file)], "not a run folder"),
+                       (runs + ["--seconds", "1"], "--seconds")):
+        assert main(["plot", *args] + ([] if word == "-o" else ["-o", str(out)])) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and word in err, err
 
 
 # ------------------------------------------------------------------ stage 2

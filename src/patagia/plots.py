@@ -3,7 +3,8 @@ the lift and drag coefficients (the paper's Fig. 8), the controller signals
 (Fig. 6), the flown trajectory, and a run's fitness over generations; for a
 stage-2 brain on a path also the network outputs beside the joint targets
 they make (Fig. 15), the flight against the path, and the path fitness,
-check time and groups over generations."""
+check time and groups over generations; and several runs of one stage compared
+(best fitness, and the aloft fraction or the best's completion)."""
 
 from __future__ import annotations
 
@@ -442,6 +443,74 @@ def fitness_figure(history: dict[str, np.ndarray], population: int | None = None
     return fig
 
 
+def compare_figure(runs: list[tuple[str, dict[str, np.ndarray], int | None]],
+                   stage: str) -> Figure:
+    """Several runs of one stage side by side, one colour a run: the best fitness
+    per generation, and below it the aloft fraction (stage 1) or the best
+    individual's completion (stage 2, whose fitness is lower-better). `runs`:
+    (label, history, population)."""
+    plt = _pyplot()
+    below = "aloft" if stage == "stage1" else "best_completion"
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    colors = plt.get_cmap("tab10" if len(runs) <= 10 else "tab20")
+    for k, (label, h, population) in enumerate(runs):
+        c = colors(k % colors.N)
+        axes[0].plot(h["generation"], h["best"], color=c, lw=1.5, label=label)
+        if below in h:
+            v = h[below] / population if below == "aloft" and population else h[below]
+            axes[1].plot(h["generation"], v, color=c, lw=1.5, label=label)
+    better = "higher" if stage == "stage1" else "lower"
+    axes[0].set_ylabel(f"best fitness ({better} is better)")
+    axes[0].set_title(f"{len(runs)} runs compared")
+    axes[1].set_ylabel("aloft the whole flight (fraction)" if below == "aloft"
+                       else "completion of the best")
+    axes[1].set_ylim(-0.02, 1.02)
+    axes[1].set_xlabel("generation")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=2 if len(runs) > 5 else 1)
+    from matplotlib.ticker import MaxNLocator
+
+    axes[1].xaxis.set_major_locator(MaxNLocator(integer=True))
+    fig.tight_layout()
+    return fig
+
+
+def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
+    """`patagia plot RUN RUN ...`: compare.png (or .svg) in `out` from the runs'
+    history.csv files; the runs must be of one stage."""
+    from .cli import UsageError
+    from .config import Config
+
+    runs, stages = [], set()
+    names = [Path(s).name for s in sources]
+    for src, name in zip(sources, names, strict=True):
+        folder = Path(src)
+        stage = run_stage(folder) if folder.is_dir() else None
+        if stage not in ("stage1", "stage2"):
+            raise UsageError(f"{src}: not a run folder (comparing needs run folders, each "
+                             "with meta.json and history.csv)")
+        stages.add(stage)
+        try:
+            cfg = Config.load(folder / "config.toml")
+            population = cfg.ga.population if stage == "stage1" else cfg.stage2.population
+        except (OSError, ValueError):
+            population = None
+        label = name if names.count(name) == 1 else src
+        runs.append((label, read_history(folder / "history.csv"), population))
+    if len(stages) > 1:
+        raise UsageError("cannot compare stage-1 and stage-2 runs in one figure")
+    out.mkdir(parents=True, exist_ok=True)
+    plt = _pyplot()
+    fig = compare_figure(runs, stages.pop())
+    p = out / f"compare.{'svg' if svg else 'png'}"
+    tmp = p.with_name(p.stem + ".tmp" + p.suffix)
+    fig.savefig(tmp, dpi=130, format="svg" if svg else "png")
+    plt.close(fig)
+    tmp.replace(p)
+    return p
+
+
 def path_fitness_range(history: dict[str, np.ndarray],
                        limit: float) -> tuple[float, float] | None:
     """The y range of the path-fitness panel: the best and median values
@@ -716,6 +785,15 @@ def write_figures(source: str, cfg: Config, out: Path, svg: bool = False,
 def cmd_plot(args: argparse.Namespace) -> int:
     from .cli import UsageError
 
+    if len(args.genome) > 1:
+        if not args.output:
+            raise UsageError("several run folders: give -o DIR for the comparison figure")
+        if args.brain or args.path or args.seconds is not None:
+            raise UsageError("--brain, --path and --seconds fly one creature: not with "
+                             "several run folders")
+        print(f"wrote {compare_runs(args.genome, Path(args.output), svg=args.svg)}")
+        return 0
+    args.genome = args.genome[0]
     src = Path(args.genome)
     if not src.exists():
         raise UsageError(f"no such genome file or run folder: {args.genome}")
@@ -736,9 +814,10 @@ def register_cli(subparsers: Any, common: Any) -> None:
     p = subparsers.add_parser(
         "plot", help="figures: lift/drag coefficients, controller signals, trajectory, "
                      "fitness history; stage 2: network outputs, flight against the path")
-    p.add_argument("genome", metavar="RUN_OR_GENOME",
+    p.add_argument("genome", metavar="RUN_OR_GENOME", nargs="+",
                    help="genome JSON file or run folder (a stage-2 run folder: its brain "
-                        "on its training path)")
+                        "on its training path); several run folders of one stage: one "
+                        "figure comparing their histories, compare.png in -o DIR")
     p.add_argument("-o", "--output", metavar="DIR",
                    help="output folder (default: RUN/plots or GENOME-plots next to the genome)")
     p.add_argument("--svg", action="store_true", help="write SVG instead of PNG")
