@@ -162,6 +162,15 @@ def test_plot_of_several_runs_compares_their_histories(tmp_path, genome_file, ca
     assert [ln.get_label() for ln in top.get_lines()] == ["a", "b"]
     np.testing.assert_allclose(top.get_lines()[1].get_ydata(), h[1]["best"])
     np.testing.assert_allclose(bottom.get_lines()[0].get_ydata(), h[0]["aloft"] / 4)
+    # stage 2: lower is better, and a penalised best (eq. 13) does not set the scale
+    h2 = [{"generation": np.arange(3.0), "best": np.array(b), "best_completion": c}
+          for b, c in (([2e6, -30.0, -40.0], np.array([0.1, 0.5, 0.6])),
+                       ([-10.0, -20.0, -50.0], np.array([0.2, 0.3, 0.9])))]
+    fig = plots.compare_figure([("a", h2[0], 6), ("b", h2[1], 6)], "stage2", 1e6)
+    top, bottom = fig.axes
+    assert -60 < top.get_ylim()[0] < -50 and top.get_ylim()[1] < 10
+    assert "lower" in top.get_ylabel() and "off scale" in top.get_title()
+    np.testing.assert_allclose(bottom.get_lines()[1].get_ydata(), [0.2, 0.3, 0.9])
     capsys.readouterr()
     for args, word in ((runs, "-o"), (runs + [str(genome_file)], "not a run folder"),
                        (runs + ["--seconds", "1"], "--seconds")):

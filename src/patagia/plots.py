@@ -444,10 +444,11 @@ def fitness_figure(history: dict[str, np.ndarray], population: int | None = None
 
 
 def compare_figure(runs: list[tuple[str, dict[str, np.ndarray], int | None]],
-                   stage: str) -> Figure:
+                   stage: str, penalty: float | None = None) -> Figure:
     """Several runs of one stage side by side, one colour a run: the best fitness
     per generation, and below it the aloft fraction (stage 1) or the best
-    individual's completion (stage 2, whose fitness is lower-better). `runs`:
+    individual's completion (stage 2, whose fitness is lower-better; values at or
+    above `penalty`, eq. 13's P, are left off scale). `runs`:
     (label, history, population)."""
     plt = _pyplot()
     below = "aloft" if stage == "stage1" else "best_completion"
@@ -461,7 +462,14 @@ def compare_figure(runs: list[tuple[str, dict[str, np.ndarray], int | None]],
             axes[1].plot(h["generation"], v, color=c, lw=1.5, label=label)
     better = "higher" if stage == "stage1" else "lower"
     axes[0].set_ylabel(f"best fitness ({better} is better)")
-    axes[0].set_title(f"{len(runs)} runs compared")
+    title = f"{len(runs)} runs compared"
+    if stage == "stage2" and penalty is not None:  # eq. 13's groups would set the scale
+        best = {"best": np.concatenate([h["best"] for _, h, _ in runs])}
+        span = path_fitness_range(best, penalty)
+        if span is not None and (best["best"] >= penalty).any():
+            axes[0].set_ylim(*span)
+            title += " (generations whose best is penalised: off scale)"
+    axes[0].set_title(title)
     axes[1].set_ylabel("aloft the whole flight (fraction)" if below == "aloft"
                        else "completion of the best")
     axes[1].set_ylim(-0.02, 1.02)
@@ -482,7 +490,7 @@ def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
     from .cli import UsageError
     from .config import Config
 
-    runs, stages = [], set()
+    runs, stages, penalties = [], set(), []
     names = [Path(s).name for s in sources]
     for src, name in zip(sources, names, strict=True):
         folder = Path(src)
@@ -494,6 +502,7 @@ def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
         try:
             cfg = Config.load(folder / "config.toml")
             population = cfg.ga.population if stage == "stage1" else cfg.stage2.population
+            penalties.append(cfg.stage2.penalty_heading)
         except (OSError, ValueError):
             population = None
         label = name if names.count(name) == 1 else src
@@ -502,7 +511,7 @@ def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
         raise UsageError("cannot compare stage-1 and stage-2 runs in one figure")
     out.mkdir(parents=True, exist_ok=True)
     plt = _pyplot()
-    fig = compare_figure(runs, stages.pop())
+    fig = compare_figure(runs, stages.pop(), min(penalties, default=None))
     p = out / f"compare.{'svg' if svg else 'png'}"
     tmp = p.with_name(p.stem + ".tmp" + p.suffix)
     fig.savefig(tmp, dpi=130, format="svg" if svg else "png")
