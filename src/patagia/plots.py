@@ -501,8 +501,11 @@ def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
         stages.add(stage)
         try:
             cfg = Config.load(folder / "config.toml")
-            population = cfg.ga.population if stage == "stage1" else cfg.stage2.population
-            penalties.append(cfg.stage2.penalty_heading)
+            if stage == "stage1":
+                population = cfg.ga.population
+            else:
+                population = cfg.stage2.population
+                penalties.append(cfg.stage2.penalty_heading)
         except (OSError, ValueError):
             population = None
         label = name if names.count(name) == 1 else src
@@ -510,14 +513,8 @@ def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
     if len(stages) > 1:
         raise UsageError("cannot compare stage-1 and stage-2 runs in one figure")
     out.mkdir(parents=True, exist_ok=True)
-    plt = _pyplot()
-    fig = compare_figure(runs, stages.pop(), min(penalties, default=None))
-    p = out / f"compare.{'svg' if svg else 'png'}"
-    tmp = p.with_name(p.stem + ".tmp" + p.suffix)
-    fig.savefig(tmp, dpi=130, format="svg" if svg else "png")
-    plt.close(fig)
-    tmp.replace(p)
-    return p
+    return save_figure(compare_figure(runs, stages.pop(), min(penalties, default=None)),
+                       out, "compare", svg)
 
 
 def path_fitness_range(history: dict[str, np.ndarray],
@@ -778,17 +775,17 @@ def write_figures(source: str, cfg: Config, out: Path, svg: bool = False,
             (c2.stage2.penalty_heading, c2.stage2.penalty_blowup),
             episode=None if c2 is None else c2.stage2.steps * c2.sim.control_dt)
     out.mkdir(parents=True, exist_ok=True)
-    plt = _pyplot()
-    written = []
-    for name, make in figures.items():
-        fig = make()
-        p = out / f"{name}.{'svg' if svg else 'png'}"
-        tmp = p.with_name(p.stem + ".tmp" + p.suffix)
-        fig.savefig(tmp, dpi=130, format="svg" if svg else "png")
-        plt.close(fig)
-        tmp.replace(p)
-        written.append(p)
-    return written
+    return [save_figure(make(), out, name, svg) for name, make in figures.items()]
+
+
+def save_figure(fig: Figure, out: Path, name: str, svg: bool = False) -> Path:
+    """Write `fig` as out/NAME.png (or .svg) through a temporary file, then close it."""
+    p = out / f"{name}.{'svg' if svg else 'png'}"
+    tmp = p.with_name(p.stem + ".tmp" + p.suffix)
+    fig.savefig(tmp, dpi=130, format="svg" if svg else "png")
+    _pyplot().close(fig)
+    tmp.replace(p)
+    return p
 
 
 def cmd_plot(args: argparse.Namespace) -> int:

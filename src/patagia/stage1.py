@@ -280,7 +280,8 @@ def seed_population(source: str | Path, cfg: Config) -> list[Genome]:
     if p.is_dir():
         doc, _ = RunDir.open(p, STAGE).read_checkpoint(STAGE)
         gen = _restore(doc, cfg, p)[0]
-        order = sorted(range(len(gen.population)), key=lambda k: -gen.fitness[k])
+        fitness = gen.fitness
+        order = sorted(range(len(fitness)), key=lambda k: -fitness[k])
         return [gen.population[k] for k in order]
     try:
         data = json.loads(p.read_text())
