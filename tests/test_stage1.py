@@ -21,7 +21,7 @@ from patagia import cli
 from patagia.config import Config
 from patagia.episode import Result
 from patagia.evaluate import LocalEvaluator
-from patagia.genome import Genome
+from patagia.genome import Genome, random_genome
 from patagia.stage1 import HISTORY_COLUMNS, cull_threshold, energy_term, evolve
 
 TINY = ["ga.population=12", "ga.generations=4", "fitness.steps=100"]
@@ -115,9 +115,9 @@ def test_cull_threshold_is_a_fifth_of_the_previous_least_fitness_when_positive(t
     class Spy(LocalEvaluator):
         thresholds: list = []
 
-        def evaluate(self, genomes, threshold):
+        def evaluate_parts(self, parts, threshold):
             self.thresholds.append(threshold)
-            return super().evaluate(genomes, threshold)
+            return super().evaluate_parts(parts, threshold)
 
     spy = Spy(cfg, workers=2)
     evolve(cfg, tmp_path / "run", seed=5, evaluator=spy)
@@ -126,6 +126,30 @@ def test_cull_threshold_is_a_fifth_of_the_previous_least_fitness_when_positive(t
     least1 = min(r["eq11"] for r in ckpt["records"])
     assert spy.thresholds[-1] == pytest.approx(0.2 * least1) if least1 > 0 else \
         spy.thresholds[-1] is None
+
+
+def test_pipelined_evaluation_equals_evaluating_part_by_part(tmp_path):
+    """evaluate_parts develops the next part while one flies: the same results
+    as evaluate on each part, and evolve gives the same run as with an evaluator
+    that has no pipeline (the Ray backend's case)."""
+    cfg = tiny_config(["ga.generations=3"])
+    rng = np.random.default_rng(3)
+    genomes = [random_genome(rng, cfg.genome) for _ in range(7)]
+    parts = [genomes[:3], genomes[3:4], genomes[4:]]
+    ev = LocalEvaluator(cfg, workers=2)
+    piped = list(ev.evaluate_parts(parts, None))
+    assert [len(p) for p in piped] == [3, 1, 3]
+    for part, got in zip(parts, piped, strict=True):
+        assert [r.metrics() for r in got] == [r.metrics() for r in ev.evaluate(part, None)]
+
+    class Plain:
+        def evaluate(self, genomes, threshold):
+            return ev.evaluate(genomes, threshold)
+
+    evolve(cfg, tmp_path / "piped", seed=4, evaluator=ev)
+    evolve(cfg, tmp_path / "plain", seed=4, evaluator=Plain())
+    assert history(tmp_path / "piped") == history(tmp_path / "plain")
+    assert run_files(tmp_path / "piped") == run_files(tmp_path / "plain")
 
 
 # -------------------------------------------------------------------- resume

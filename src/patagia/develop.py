@@ -14,6 +14,7 @@ mirror-image poses.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import mujoco
 import numpy as np
@@ -89,7 +90,9 @@ class Creature:
     genome: Genome
     config: Config
     model: mujoco.MjModel
-    xml: str
+    gains: dict[str, tuple[float, float, float]]  # joint -> (kp, kv, armature)
+    segments: list[Segment]
+    energy: bool
     films: list[Film]
     joint_names: list[str]      # one per actuator, in actuator order
     amplitudes: np.ndarray      # joint target = amplitude * U(t)
@@ -103,6 +106,13 @@ class Creature:
     @property
     def fuselage_body(self) -> int:
         return 1
+
+    @cached_property
+    def xml(self) -> str:
+        """Standalone MJCF of this model, gains included (built when first asked:
+        a GA's flights never need it)."""
+        return build_xml(self.genome, self.config, gains=self.gains, energy=self.energy,
+                         segments=self.segments)
 
 
 def _wing(genome: Genome, cfg: Config, side: str) -> list[Segment]:
@@ -218,17 +228,19 @@ def _servo_sizing(model: mujoco.MjModel, cfg: Config) -> tuple[np.ndarray, ...]:
     n = model.nu
     inertia, moment = np.zeros(n), np.zeros(n)
     subtree = _subtrees(model.body_parentid)
-    for a in range(n):
-        j = model.actuator_trnid[a, 0]
-        axis, anchor = data.xaxis[j], data.xanchor[j]
-        for k in subtree[model.jnt_bodyid[j]]:
-            r = data.xipos[k] - anchor
+    # MjModel/MjData fields are read once: each access builds a new array view
+    xaxis, xanchor, xipos = data.xaxis, data.xanchor, data.xipos
+    rot_t = [r.reshape(3, 3).T for r in data.ximat]
+    body_inertia, body_mass = model.body_inertia, model.body_mass.tolist()
+    joint_body = model.jnt_bodyid
+    for a, j in enumerate(model.actuator_trnid[:, 0].tolist()):
+        axis, anchor = xaxis[j], xanchor[j]
+        for k in subtree[joint_body[j]]:
+            r = xipos[k] - anchor
             perp = r - (r @ axis) * axis
-            rot = data.ximat[k].reshape(3, 3)
-            a_local = rot.T @ axis
-            inertia[a] += a_local @ (model.body_inertia[k] * a_local) + \
-                model.body_mass[k] * perp @ perp
-            moment[a] += model.body_mass[k] * np.linalg.norm(perp)
+            a_local = rot_t[k] @ axis
+            inertia[a] += a_local @ (body_inertia[k] * a_local) + body_mass[k] * perp @ perp
+            moment[a] += body_mass[k] * np.linalg.norm(perp)
     return inertia, moment
 
 
@@ -266,7 +278,6 @@ def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> 
     mujoco.mj_setConst(model, mujoco.MjData(model))
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in range(model.nu)]
     gains = {nm: (float(kp[a]), float(kv[a]), float(armature[a])) for a, nm in enumerate(names)}
-    xml = build_xml(genome, cfg, gains=gains, energy=energy, segments=segments)
 
     films = []
     for s in segments:
@@ -303,7 +314,8 @@ def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> 
         act_points=np.ascontiguousarray(np.array(points, dtype=np.float64).reshape(len(names), -1)),
         cycle=genome.cycle, mass=float(model.body_mass.sum()),
     )
-    return Creature(genome=genome, config=cfg, model=model, xml=xml, films=films,
+    return Creature(genome=genome, config=cfg, model=model, gains=gains, segments=segments,
+                    energy=energy, films=films,
                     joint_names=names, amplitudes=np.array(amplitudes), kp=kp, kv=kv,
                     tau_max=tau_max, mass=float(model.body_mass.sum()),
                     tail_vertex=tail_vertex, core=core)

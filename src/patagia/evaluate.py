@@ -4,6 +4,8 @@ evaluators (Ray, a cluster) can stand in for the local thread pool."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Protocol
 
 from .config import Config
@@ -33,8 +35,27 @@ class LocalEvaluator:
         self.cfg, self.workers, self.steps, self.record = cfg, workers, steps, record
 
     def evaluate(self, genomes: list[Genome], cull_threshold: float | None) -> list[Result]:
+        return self._fly(self._develop(genomes), cull_threshold)
+
+    def evaluate_parts(self, parts: list[list[Genome]],
+                       cull_threshold: float | None) -> Iterator[list[Result]]:
+        """`evaluate` of each part in turn, pipelined: while the C++ threads fly one
+        part, this thread develops the next and the caller scores the one before
+        (developing is Python, so it would otherwise leave the flight threads idle).
+        Each part's results are those `evaluate` gives it."""
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            flying = None
+            for part in parts:
+                developed = self._develop(part)
+                done = flying.result() if flying is not None else None
+                flying = pool.submit(self._fly, developed, cull_threshold)
+                if done is not None:
+                    yield done
+            if flying is not None:
+                yield flying.result()
+
+    def _develop(self, genomes: list[Genome]) -> tuple[int, list, dict[int, str]]:
         from .develop import develop
-        from .episode import Result, episode_settings, fly
 
         creatures, failed = [], {}
         for k, g in enumerate(genomes):
@@ -42,11 +63,18 @@ class LocalEvaluator:
                 creatures.append(develop(g, self.cfg))
             except Exception as e:  # noqa: BLE001 - a genome MuJoCo refuses is a blow-up, not a crash
                 failed[k] = f"development failed: {type(e).__name__}: {e}"
+        return len(genomes), creatures, failed
+
+    def _fly(self, developed: tuple[int, list, dict[int, str]],
+             cull_threshold: float | None) -> list[Result]:
+        from .episode import Result, episode_settings, fly
+
+        count, creatures, failed = developed
         settings = episode_settings(self.cfg, steps=self.steps, record=self.record,
                                     cull_threshold=cull_threshold)
         flown = iter(fly(creatures, settings, threads=self.workers) if creatures else [])
         out = []
-        for k in range(len(genomes)):
+        for k in range(count):
             if k in failed:
                 z = self.cfg.sim.altitude
                 out.append(Result(fitness=0.0, time_aloft=0.0, end_reason="blowup",

@@ -255,10 +255,13 @@ class _Progress:
 # -------------------------------------------------------------------- driver
 def _evaluate(evaluator: Evaluator, genomes: list[Genome], threshold: float | None,
               cfg: Config, chunk: int, report: Callable[[int], None]) -> list[dict[str, Any]]:
+    parts = [genomes[k:k + chunk] for k in range(0, len(genomes), chunk)]
+    pipelined = getattr(evaluator, "evaluate_parts", None)  # LocalEvaluator's
+    flown = pipelined(parts, threshold) if pipelined else \
+        (evaluator.evaluate(part, threshold) for part in parts)
     records: list[dict[str, Any]] = []
-    for k in range(0, len(genomes), chunk):
-        part = genomes[k:k + chunk]
-        records += [score(r, cfg) for r in evaluator.evaluate(part, threshold)]
+    for part, results in zip(parts, flown, strict=True):
+        records += [score(r, cfg) for r in results]
         report(len(part))
     return records
 
