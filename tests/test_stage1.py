@@ -152,6 +152,31 @@ def test_pipelined_evaluation_equals_evaluating_part_by_part(tmp_path):
     assert run_files(tmp_path / "piped") == run_files(tmp_path / "plain")
 
 
+def test_a_genome_that_fails_to_develop_is_a_blowup_in_the_pipeline(monkeypatch):
+    """A genome MuJoCo refuses becomes a blow-up result in its place, the rest of
+    its part and the next parts are flown as usual."""
+    import patagia.develop
+
+    cfg = tiny_config()
+    rng = np.random.default_rng(8)
+    genomes = [random_genome(rng, cfg.genome) for _ in range(5)]
+    ev = LocalEvaluator(cfg, workers=2)
+    expected = [r.metrics() for r in ev.evaluate(genomes, None)]
+    real = patagia.develop.develop
+
+    def refuse_the_second(genome, config=None, energy=False):
+        if genome is genomes[1]:
+            raise ValueError("mj_makeData: not enough memory")
+        return real(genome, config, energy)
+
+    monkeypatch.setattr(patagia.develop, "develop", refuse_the_second)
+    got = [r for part in ev.evaluate_parts([genomes[:3], genomes[3:]], None) for r in part]
+    assert got[1].end_reason == "blowup" and got[1].fitness == 0.0
+    assert got[1].error == "development failed: ValueError: mj_makeData: not enough memory"
+    assert [r.metrics() for k, r in enumerate(got) if k != 1] == \
+        [m for k, m in enumerate(expected) if k != 1]
+
+
 # -------------------------------------------------------------------- resume
 def test_resume_after_kill_9_equals_the_uninterrupted_run(tmp_path):
     sets = ["ga.population=8", "ga.generations=6", "fitness.steps=100"]
