@@ -8,6 +8,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -269,9 +270,23 @@ def test_resume_refuses_other_stages_and_changed_settings(reference, tmp_path, c
                                                  "stage": "stage2", "seed": 0}))
     assert cli.main(["evolve", "--out", str(other), "--resume"]) == 2
     assert "stage2" in capsys.readouterr().err
+    saved = Config.load(reference / "config.toml").ga
+    population = saved.population
     assert cli.main(["evolve", "--out", str(reference), "--resume", "--set",
-                     "ga.population=20"]) == 2
-    assert "ga.generations" in capsys.readouterr().err
+                     f"ga.population={population + 1}"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"patagia: --set 'ga.population={population + 1}': the run has ga.population = "
+        f"{population}, and only ga.generations can change on --resume")
+    assert cli.main(["evolve", "--out", str(reference), "--resume", "--set",
+                     "ga.nonsense=1"]) == 2
+    assert "unknown config key 'ga.nonsense'" in capsys.readouterr().err
+    # the command line the run was started with, plus --resume: the run is complete
+    again = tmp_path / "again"
+    shutil.copytree(reference, again)
+    assert cli.main(["evolve", "--out", str(again), "--resume", "--quiet", "--set",
+                     f"ga.population={population}", "--set",
+                     f"ga.generations={saved.generations}"]) == 0
+    assert history(again) == history(reference)
     assert cli.main(["evolve", "--out", str(reference), "--resume", "--seed", "4"]) == 2
     assert "seed 3" in capsys.readouterr().err
     assert cli.main(["evolve", "--out", str(tmp_path / "none"), "--resume"]) == 2

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -629,10 +630,32 @@ def test_resume_after_kill_equals_uninterrupted(tmp_path, genome_file, ga_run, c
         assert (out / name).read_text() == (full / name).read_text(), name
 
 
-def test_resume_refuses_config_changes(ga_run):
-    done = subprocess.run([*CLI, "train", "--out", str(ga_run), "--resume", "--quiet", "--set",
-                           "stage2.population=12"], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2 and "drop --config/--set" in done.stderr
+def test_resume_refuses_config_changes_but_not_the_runs_own_settings(ga_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(ga_run, run)
+
+    def resume(*extra):
+        return subprocess.run([*CLI, "train", "--out", str(run), "--resume", "--quiet",
+                               "--workers", "1", *extra], capture_output=True, text=True,
+                              timeout=120)
+
+    saved = Config.load(run / "config.toml")
+    done = resume("--set", f"stage2.population={saved.stage2.population + 1}")
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"patagia: --set 'stage2.population={saved.stage2.population + 1}': the run has "
+        f"stage2.population = {saved.stage2.population}; --resume continues with the run's "
+        "saved config.toml (drop it, or start a new run)"]
+    done = resume("--optimizer", "cmaes")
+    assert done.returncode == 2 and "--optimizer cmaes: the run has stage2.optimizer = 'ga'" \
+        in done.stderr
+    assert resume("--config", str(run / "config.toml")).returncode == 2
+    before = (run / "history.csv").read_text()
+    # the command line the run was started with, plus --resume: the run is complete
+    done = resume("--set", f"stage2.population={saved.stage2.population}",
+                  "--optimizer", "ga")
+    assert done.returncode == 0, done.stderr
+    assert (run / "history.csv").read_text() == before
 
 
 # ---------------------------------------------------------- simulate (CLI)

@@ -274,6 +274,21 @@ class Config:
             self.set(key.strip(), value.strip())
         self.validate()
 
+    def changes(self, items: list[str]) -> list[tuple[str, str, Any]]:
+        """(item, key, current value) for each `--set` item that would change this
+        config; items that repeat its values are left out (a resumed run's command
+        line may repeat the settings it was started with). Bad items raise as in
+        `apply_overrides`."""
+        out = []
+        for item in items:
+            trial = Config.from_dict(self.to_dict())
+            trial.apply_overrides([item])
+            if trial.to_dict() != self.to_dict():
+                key = item.partition("=")[0].strip()
+                section, _, name = key.partition(".")
+                out.append((item, key, getattr(getattr(self, section), name)))
+        return out
+
     def validate(self) -> None:
         g = self.ga
         total = g.copy + g.crossover + g.graft + g.random

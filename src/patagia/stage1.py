@@ -410,11 +410,10 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             if args.seed is not None and args.seed != seed:
                 raise UsageError(f"--seed {args.seed}: the run in {out} uses seed {seed}")
             cfg = Config.load(out / "config.toml")
-            for item in args.set or []:
-                key = item.partition("=")[0].strip()
+            for item, key, saved in cfg.changes(args.set or []):
                 if key not in RESUMABLE_KEYS:
-                    raise UsageError(f"--set {item!r}: only {', '.join(RESUMABLE_KEYS)} can "
-                                     "change on --resume")
+                    raise UsageError(f"--set {item!r}: the run has {key} = {saved!r}, and only "
+                                     f"{', '.join(RESUMABLE_KEYS)} can change on --resume")
             cfg.apply_overrides(args.set or [])
         else:
             from .cli import _config

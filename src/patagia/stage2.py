@@ -412,9 +412,18 @@ def cmd_train(args: argparse.Namespace) -> int:
         cfg.set("stage2.optimizer", args.optimizer)
     if args.workers < 1:
         raise RunDirError(f"--workers {args.workers}: expected at least 1")
-    if args.resume and (args.config or args.set or args.optimizer or args.init):
+    if args.resume and (args.config or args.init):
         raise RunDirError("--resume continues with the run's saved config.toml: drop "
-                          "--config/--set/--optimizer/--init")
+                          "--config/--init")
+    saved = FilePath(args.out) / "config.toml"
+    if args.resume and saved.is_file():  # repeating the run's own settings is fine
+        given = {item: f"--set {item!r}" for item in args.set or []}
+        if args.optimizer:
+            given[f"stage2.optimizer={args.optimizer}"] = f"--optimizer {args.optimizer}"
+        for item, key, value in Config.load(saved).changes(list(given)):
+            raise RunDirError(f"{given[item]}: the run has {key} = {value!r}; --resume "
+                              "continues with the run's saved config.toml (drop it, or "
+                              "start a new run)")
     if args.resume:
         genome, spec = None, ""
     else:
