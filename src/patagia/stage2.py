@@ -420,7 +420,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         given = {item: f"--set {item!r}" for item in args.set or []}
         if args.optimizer:
             given[f"stage2.optimizer={args.optimizer}"] = f"--optimizer {args.optimizer}"
-        for item, key, value in Config.load(saved).changes(list(given)):
+        changed = Config.load(saved).changes(list(given))
+        if changed:
+            item, key, value = changed[0]
             raise RunDirError(f"{given[item]}: the run has {key} = {value!r}; --resume "
                               "continues with the run's saved config.toml (drop it, or "
                               "start a new run)")
