@@ -33,7 +33,9 @@ nanobind_add_module(_core NB_STATIC
   cpp/bindings.cc cpp/aero.cc cpp/episode.cc cpp/path.cc)
 target_include_directories(_core PRIVATE "${MUJOCO_DIR}/include" cpp)
 target_link_libraries(_core PRIVATE "${MUJOCO_LIB}")
-target_compile_options(_core PRIVATE -O3 -Wall -Wextra)
+# no fused multiply-adds the source does not write: where FMA is in the base ISA
+# (aarch64), -O3 would contract a*b+c and a flight would round unlike x86-64's
+target_compile_options(_core PRIVATE -O3 -ffp-contract=off -Wall -Wextra)
 
 # glibc's vector math library (libmvec, glibc >= 2.35 on x86-64): the aero pass
 # runs atan2 and exp over arrays of patches with it; elsewhere the scalar libm.

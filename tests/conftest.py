@@ -17,3 +17,21 @@ def pytest_configure(config: pytest.Config) -> None:
 def cfg() -> Config:
     """Table 1 defaults, a fresh copy per test."""
     return Config()
+
+
+@pytest.fixture(scope="session")
+def other_kernels_env() -> dict[str, str]:
+    """The environment of a process whose numerical kernels are those another
+    CPU would pick: OpenBLAS's oldest x86-64 kernel (Prescott: SSE3, no FMA)
+    instead of the one chosen for this CPU, and numpy's baseline loops instead
+    of the dispatched ones (AVX2/FMA, AVX-512) this CPU has. A run that gives the
+    same result under it does not hang on which machine it ran."""
+    import os
+
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    env = dict(os.environ, OPENBLAS_CORETYPE="Prescott")
+    used = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+    if used:
+        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(used)
+    return env

@@ -107,6 +107,23 @@ def test_same_seed_gives_the_same_run_with_one_or_two_workers(reference, tmp_pat
     assert run_files(tmp_path / "one") == run_files(reference)
 
 
+def test_same_seed_gives_the_same_run_whatever_the_cpus_numerical_kernels(
+        tmp_path, other_kernels_env):
+    """Development and fitness do not go through the BLAS or numpy's
+    CPU-dispatched loops (docs/model.md, Reproducibility): when development used
+    numpy's `@`, OpenBLAS's Prescott kernel gave this run other creatures."""
+    runs = []
+    for name, env in (("here", None), ("other", other_kernels_env)):
+        out = tmp_path / name
+        subprocess.run([sys.executable, "-m", "patagia.cli", "evolve", "--out", str(out),
+                        "--seed", "5", "--workers", "2", "--quiet",
+                        *[a for kv in TINY + ["stage1.energy=true"] for a in ("--set", kv)]],
+                       check=True, env=env, capture_output=True)
+        runs.append(out)
+    assert history(runs[0]) == history(runs[1])
+    assert run_files(runs[0]) == run_files(runs[1])
+
+
 def test_cull_threshold_is_a_fifth_of_the_previous_least_fitness_when_positive(tmp_path):
     cfg = tiny_config(["ga.generations=3"])
     assert cull_threshold(500.0, cfg) == pytest.approx(100.0)

@@ -724,6 +724,18 @@ def test_random_paths_training_is_the_same_at_any_worker_count(tmp_path, creatur
     assert b1 == b2
 
 
+def test_train_ga_gives_the_same_run_whatever_the_cpus_numerical_kernels(
+        ga_run, genome_file, tmp_path, other_kernels_env):
+    """The GA's run, not CMA-ES's: the cma package's linear algebra goes through
+    the BLAS, whose kernel is picked for the CPU (docs/model.md, Reproducibility)."""
+    out = tmp_path / "other"
+    done = subprocess.run(_train_cmd(genome_file, out, "--set", "stage2.check_alpha=1.0"),
+                          capture_output=True, text=True, timeout=120, env=other_kernels_env)
+    assert done.returncode == 0, done.stderr
+    assert _without_seconds(_history(out)) == _without_seconds(_history(ga_run))
+    assert (out / "best.json").read_text() == (ga_run / "best.json").read_text()
+
+
 def test_train_refuses_an_existing_run_folder_unless_overwrite(genome_file, tmp_path):
     out = tmp_path / "run"
     out.mkdir()

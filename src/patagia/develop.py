@@ -9,10 +9,18 @@ is parent · Rz(θ0) · Rx(ψ0); its θ joint turns about the parent's axis
 joint about its own normal (sweep). The right wing is the mirror image
 y -> -y of the left, with joint senses mirrored so equal joint values give
 mirror-image poses.
+
+Every product of matrices and vectors here is `_mul`, in a fixed order of IEEE
+multiplications and additions, and every sine and cosine is `math`'s: numpy's
+`@` hands them to the BLAS, whose kernel is picked for the CPU at run time and
+rounds differently (OpenBLAS's Haswell and Prescott kernels do), so the same
+genome would develop a creature a few ulps off on another machine. A flight
+is chaotic, so that is another flight, and a GA run with the same seed another run.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -26,13 +34,28 @@ from .genome import Genome
 _MIRROR = np.diag([1.0, -1.0, 1.0])
 
 
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """`a @ b` for a matrix or vector `b` of k rows, summed over k in order, with
+    no BLAS (see the module docstring)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if b.ndim == 1:
+        out = a[..., 0] * b[0]
+        for k in range(1, len(b)):
+            out = out + a[..., k] * b[k]
+    else:
+        out = a[..., 0, None] * b[0]
+        for k in range(1, len(b)):
+            out = out + a[..., k, None] * b[k]
+    return out
+
+
 def _rx(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
+    c, s = math.cos(a), math.sin(a)
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
 
 
 def _rz(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
+    c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
@@ -42,10 +65,10 @@ def tail_frame(bend: float, twist: float) -> np.ndarray:
     (-cos b, 0, -sin b) points backward (positive bend lowers the trailing
     edge), the normal starts at (-sin b, 0, cos b) and twist turns it about
     the midline; side = normal x midline, so midline x side = normal."""
-    cb, sb = np.cos(bend), np.sin(bend)
+    cb, sb = math.cos(bend), math.sin(bend)
     mid = np.array([-cb, 0.0, -sb])
     n0 = np.array([-sb, 0.0, cb])
-    normal = np.cos(twist) * n0 + np.sin(twist) * np.cross(mid, n0)
+    normal = math.cos(twist) * n0 + math.sin(twist) * np.cross(mid, n0)
     side = np.cross(normal, mid)
     return np.column_stack([mid, side, normal])
 
@@ -127,29 +150,31 @@ def _wing(genome: Genome, cfg: Config, side: str) -> list[Segment]:
     for i, g in enumerate(genome.segments):
         attach = prev_start + g.lpercent * prev_len * prev_rot[:, 2]
         other = prev_start + (1 - g.lpercent) * prev_len * prev_rot[:, 2]
-        rot = prev_rot @ _rz(g.theta) @ _rx(g.psi)
+        rot = _mul(_mul(prev_rot, _rz(g.theta)), _rx(g.psi))
         end = attach + g.length * rot[:, 2]
-        theta_axis = rot.T @ prev_rot[:, 2]
+        theta_axis = _mul(rot.T, prev_rot[:, 2])
         psi_axis = np.array([1.0, 0, 0])
         verts = np.array([attach, other, end])
         n = np.cross(verts[1] - verts[0], verts[2] - verts[0])
-        if np.linalg.norm(n) < 1e-9:
+        if math.sqrt(float(_mul(n, n))) < 1e-9:
             film_world = None
         else:
             film_world = verts if n[2] >= 0 else verts[[0, 2, 1]]
         start_w, rot_w = attach, rot
         pb_start, pb_rot = prev_body_start, prev_body_rot
         if side == "R":
-            start_w, rot_w = _MIRROR @ attach, _MIRROR @ rot @ _MIRROR
-            pb_start, pb_rot = _MIRROR @ prev_body_start, _MIRROR @ prev_body_rot @ _MIRROR
-            theta_axis, psi_axis = -_MIRROR @ theta_axis, -_MIRROR @ psi_axis
-            if film_world is not None:
-                film_world = (film_world @ _MIRROR)[[0, 2, 1]]  # mirror keeps the normal up
-        film_local = None if film_world is None else (film_world - start_w) @ rot_w
+            start_w, rot_w = _mul(_MIRROR, attach), _mul(_mul(_MIRROR, rot), _MIRROR)
+            pb_start = _mul(_MIRROR, prev_body_start)
+            pb_rot = _mul(_mul(_MIRROR, prev_body_rot), _MIRROR)
+            theta_axis, psi_axis = -_mul(_MIRROR, theta_axis), -_mul(_MIRROR, psi_axis)
+            if film_world is not None:  # mirror keeps the normal up
+                film_world = _mul(film_world, _MIRROR)[[0, 2, 1]]
+        film_local = None if film_world is None else _mul(film_world - start_w, rot_w)
         name = f"{side}{i}"
         out.append(Segment(
             name=name, parent=prev_name if i else "fuselage", start=start_w, rot=rot_w,
-            length=g.length, rel_pos=pb_rot.T @ (start_w - pb_start), rel_rot=pb_rot.T @ rot_w,
+            length=g.length, rel_pos=_mul(pb_rot.T, start_w - pb_start),
+            rel_rot=_mul(pb_rot.T, rot_w),
             theta_axis=theta_axis, psi_axis=psi_axis, psi_range=g.psi, film=film_local,
         ))
         prev_start, prev_rot, prev_len, prev_name = attach, rot, g.length, name
@@ -228,19 +253,26 @@ def _servo_sizing(model: mujoco.MjModel, cfg: Config) -> tuple[np.ndarray, ...]:
     n = model.nu
     inertia, moment = np.zeros(n), np.zeros(n)
     subtree = _subtrees(model.body_parentid)
-    # MjModel/MjData fields are read once: each access builds a new array view
-    xaxis, xanchor, xipos = data.xaxis, data.xanchor, data.xipos
-    rot_t = [r.reshape(3, 3).T for r in data.ximat]
-    body_inertia, body_mass = model.body_inertia, model.body_mass.tolist()
-    joint_body = model.jnt_bodyid
+    # MjModel/MjData fields are read once (each access builds a new array view),
+    # as Python floats: the sums below run in a fixed order, with no BLAS
+    xaxis, xanchor, xipos = data.xaxis.tolist(), data.xanchor.tolist(), data.xipos.tolist()
+    ximat = data.ximat.tolist()  # row-major: the body axes are its columns
+    body_inertia, body_mass = model.body_inertia.tolist(), model.body_mass.tolist()
+    joint_body = model.jnt_bodyid.tolist()
     for a, j in enumerate(model.actuator_trnid[:, 0].tolist()):
-        axis, anchor = xaxis[j], xanchor[j]
+        (ax, ay, az), (ox, oy, oz) = xaxis[j], xanchor[j]
         for k in subtree[joint_body[j]]:
-            r = xipos[k] - anchor
-            perp = r - (r @ axis) * axis
-            a_local = rot_t[k] @ axis
-            inertia[a] += a_local @ (body_inertia[k] * a_local) + body_mass[k] * perp @ perp
-            moment[a] += body_mass[k] * np.linalg.norm(perp)
+            rx, ry, rz = xipos[k][0] - ox, xipos[k][1] - oy, xipos[k][2] - oz
+            along = rx * ax + ry * ay + rz * az
+            px, py, pz = rx - along * ax, ry - along * ay, rz - along * az
+            perp2 = px * px + py * py + pz * pz
+            m = ximat[k]  # the axis in body k's frame: ximat^T axis
+            lx = m[0] * ax + m[3] * ay + m[6] * az
+            ly = m[1] * ax + m[4] * ay + m[7] * az
+            lz = m[2] * ax + m[5] * ay + m[8] * az
+            ix, iy, iz = body_inertia[k]
+            inertia[a] += (lx * (ix * lx) + ly * (iy * ly) + lz * (iz * lz)) + body_mass[k] * perp2
+            moment[a] += body_mass[k] * math.sqrt(perp2)
     return inertia, moment
 
 

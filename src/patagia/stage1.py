@@ -77,8 +77,11 @@ def energy_term(recording: dict[str, np.ndarray], result: Any, cfg: Config) -> f
     term -= s.power_weight * max(0.0, result.mean_power_per_kg - s.power_budget) * \
         result.time_aloft
     w, x, y, z = (qpos[:, k] for k in range(3, 7))
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    # math's atan2 and asin, not numpy's: numpy picks its loops for the CPU
+    # (SVML on AVX-512), so a fitness would round differently on another machine
+    roll = np.array([math.atan2(u, v) for u, v in zip((2 * (w * x + y * z)).tolist(),
+                                                     (1 - 2 * (x * x + y * y)).tolist())])
+    pitch = np.array([math.asin(u) for u in np.clip(2 * (w * y - z * x), -1.0, 1.0).tolist()])
     excess = np.maximum(0.0, np.abs(roll) - s.attitude_limit) + \
         np.maximum(0.0, np.abs(pitch) - s.attitude_limit)
     excess = np.nan_to_num(excess[1:], nan=math.pi)
