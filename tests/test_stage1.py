@@ -407,6 +407,39 @@ def test_energy_term_penalises_power_above_budget_and_steep_attitude():
     assert energy_term(rolled, _result(), cfg) == pytest.approx(-10.0 * math.radians(30))
 
 
+def test_a_blow_up_loses_all_energy_height_under_the_energy_term():
+    """A blow-up speeds up before it is caught, and a flight MuJoCo stops with an
+    error has eq. 11 = 0: neither may look like energy held. Scored from their
+    recordings they did, and an energy run bred blowing-up creatures."""
+    from patagia.develop import develop
+    from patagia.episode import fly_one
+    from patagia.stage1 import score
+
+    cfg = Config()
+    cfg.apply_overrides(["stage1.energy=true"])
+    all_lost = cfg.stage1.energy_weight * -(cfg.sim.altitude + cfg.sim.speed ** 2 / (2 * 9.81))
+    assert energy_term(None, _result(), cfg) == pytest.approx(all_lost)
+    # a glide that runs away to 300 m/s in its last second before it is caught
+    v = np.concatenate([np.full(581, 40.0), np.linspace(40.0, 300.0, 20)])
+    runaway = _flight(1000.0 - 5.0 * np.arange(601) * 0.05, v)
+    r = _result()
+    r.end_reason, r.recording = "blowup", runaway
+    assert energy_term(runaway, r, cfg) > 0  # what its recording alone would score
+    assert score(r, cfg)["fitness"] == pytest.approx(r.fitness + all_lost)
+    # real blow-ups: absurdly stiff servos
+    cfg.apply_overrides(["servo.torque_limit=1e6", "servo.omega=1e4"])
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        r = fly_one(develop(random_genome(rng, cfg.genome), cfg), cfg, steps=50, record=True)
+        rec = score(r, cfg)
+        assert r.end_reason == rec["end_reason"] == "blowup"
+        assert rec["fitness"] == pytest.approx(rec["eq11"] + all_lost)
+    failed = Result(fitness=0.0, time_aloft=0.0, end_reason="blowup", distance_forward=0.0,
+                    mean_speed=0.0, mean_sink_rate=0.0, mean_power_per_kg=0.0,
+                    final_position=[0, 0, 0], steps=0, error="mj_step: unstable")
+    assert score(failed, cfg)["fitness"] == pytest.approx(all_lost)
+
+
 def test_evolve_with_the_energy_term_ranks_by_it(tmp_path):
     cfg = tiny_config(["ga.generations=1", "stage1.energy=true", "stage1.settle=1.0"])
     evolve(cfg, tmp_path / "run", seed=2, workers=2)

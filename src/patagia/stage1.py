@@ -55,20 +55,27 @@ def needs_recording(cfg: Config) -> bool:
     return cfg.stage1.energy
 
 
-def energy_term(recording: dict[str, np.ndarray], result: Any, cfg: Config) -> float:
+def energy_term(recording: dict[str, np.ndarray] | None, result: Any, cfg: Config) -> float:
     """Optional term (DESIGN.md §2.5): energy height z + v²/2g gained from the
     settling time to the end (a glider loses its sink rate × time, level flight
     nothing; a flight that reaches the ground loses all of it), minus a soft
     penalty on servo power above the budget and on roll or pitch beyond the
     attitude limit. A flight that ends before settling is
-    scored from its start."""
+    scored from its start. A blow-up (`recording` None: no flight to score)
+    loses all the energy height it started with, and nothing else counts: its
+    last sound rows, speeding up towards the blow-up, would look like energy
+    gained, and a flight MuJoCo stopped with an error would be scored 0, far
+    above the creatures that fall."""
     s, g = cfg.stage1, cfg.sim.gravity
+    all_lost = -(cfg.sim.altitude + cfg.sim.speed ** 2 / (2.0 * g))
+    if recording is None:
+        return s.energy_weight * all_lost
     t, qpos, qvel = recording["time"], recording["qpos"], recording["qvel"]
     height = qpos[:, 2] + (qvel[:, :3] ** 2).sum(axis=1) / (2.0 * g)
     start = int(np.searchsorted(t, s.settle - 1e-9)) if t[-1] >= s.settle else 0
     gained = float(height[-1] - height[start])
-    if not math.isfinite(gained):  # a blow-up: all energy height counts as lost
-        gained = -(cfg.sim.altitude + cfg.sim.speed ** 2 / (2.0 * g))
+    if not math.isfinite(gained):  # a blow-up that went unnoticed
+        gained = all_lost
     elif result.end_reason == "ground":
         # reaching the ground loses all the energy height left: otherwise a fast
         # dive, which turns height into speed until it hits, would look cheap
@@ -97,8 +104,9 @@ def score(result: Any, cfg: Config) -> dict[str, Any]:
     if not math.isfinite(eq11):
         eq11, end = 0.0, "blowup"
     fitness = eq11
-    if needs_recording(cfg) and result.recording is not None and not result.error:
-        fitness = eq11 + energy_term(result.recording, result, cfg)
+    if needs_recording(cfg):
+        sound = end != "blowup" and not result.error
+        fitness = eq11 + energy_term(result.recording if sound else None, result, cfg)
     rec = {"fitness": fitness, "eq11": eq11}
     for k in METRICS:
         v = getattr(result, k)
