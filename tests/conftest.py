@@ -28,9 +28,11 @@ def other_kernels_env() -> dict[str, str]:
     same result under it does not hang on which machine it ran."""
     import os
 
-    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
-
     env = dict(os.environ, OPENBLAS_CORETYPE="Prescott")
+    try:  # numpy's own record of what it dispatches to (private, so guarded)
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:
+        __cpu_dispatch__, __cpu_features__ = [], {}
     used = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
     if used:
         env["NPY_DISABLE_CPU_FEATURES"] = " ".join(used)

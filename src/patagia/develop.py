@@ -13,7 +13,7 @@ mirror-image poses.
 Every product of matrices and vectors here is `_mul`, in a fixed order of IEEE
 multiplications and additions, and every sine and cosine is `math`'s: numpy's
 `@` hands them to the BLAS, whose kernel is picked for the CPU at run time and
-rounds differently (OpenBLAS's Haswell and Prescott kernels do), so the same
+rounds differently (OpenBLAS's Prescott kernel against this CPU's did), so the same
 genome would develop a creature a few ulps off on another machine. A flight
 is chaotic, so that is another flight, and a GA run with the same seed another run.
 """
