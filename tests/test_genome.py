@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -132,3 +133,16 @@ def test_developed_model_flies_exactly_like_its_exported_mjcf(tmp_path):
     for name in ("dof_invweight0", "body_invweight0", "actuator_acc0", "dof_M0"):
         np.testing.assert_allclose(getattr(m, name), getattr(c.model, name), rtol=1e-9,
                                    err_msg=name)
+
+
+@pytest.mark.parametrize("name", sorted(
+    p.name for p in (Path(__file__).parent.parent / "examples").glob("*.json")))
+def test_example_genomes_load_and_fly(name):
+    """Every genome under examples/ is valid under the default ranges and flies
+    (a few seconds, as the README's `simulate` would)."""
+    from patagia.episode import fly_one
+
+    cfg = Config()
+    g = Genome.load(Path(__file__).parent.parent / "examples" / name, cfg.genome)
+    r = fly_one(develop(g, cfg), cfg, steps=40)
+    assert r.end_reason == "timeout" and r.time_aloft == pytest.approx(2.0)
