@@ -227,6 +227,9 @@ def main() -> None:
     np.save(a.out / "law.npy", best[1])
     w = law_weights(best[1], layout, names, a.aileron_segment, a.keep_cycle, a.roll)
     Brain(genome, layout, w).save(a.out / "law.json")
+    # the config the search flew: a stage-1 run folder's own config.toml (a start
+    # roll, say) is not what it flew, so `simulate RUN` needs this one as --config
+    cfg.save(a.out / "config.toml")
     with open(a.out / "log.csv", "w", newline="") as f:
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))
         wr.writeheader()
@@ -234,14 +237,12 @@ def main() -> None:
     what = "the search's mean (random paths)" if random_spec else \
         f"best: completion {best[2]:.3f}, mean distance {best[3]:.1f} m"
     print(f"{what}, {time.time() - t0:.0f} s -> {a.out / 'law.json'}")
-    keys = (f"--set stage2.gyro=gravity --set stage2.hidden_ratio={HIDDEN_RATIO} "
-            f"--set sim.speed={a.speed:g} --set stage2.path_glide_ratio={glide:g}"
-            + "".join(f" --set {kv}" for kv in a.set))
     fly_path = "course" if random_spec else a.path[0]
     if random_spec:
         steps = flight_steps([resolve(fly_path, glide)])
-    print(f"fly it: patagia simulate {a.creature} --brain {a.out / 'law.json'} --path {fly_path} "
-          f"--seconds {steps * cfg.sim.control_dt:g} {keys} --json")
+    print(f"fly it: patagia simulate {a.creature} --brain {a.out / 'law.json'} --config "
+          f"{a.out / 'config.toml'} --path {fly_path} --seconds {steps * cfg.sim.control_dt:g} "
+          "--json")
 
 
 if __name__ == "__main__":
