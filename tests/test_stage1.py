@@ -34,6 +34,12 @@ def tiny_config(extra: list[str] | None = None) -> Config:
     return cfg
 
 
+def evolve_cmd(out: Path, seed: int, sets: list[str]) -> list[str]:
+    """`patagia evolve` in a fresh process, 2 workers, no progress bar."""
+    return [sys.executable, "-m", "patagia.cli", "evolve", "--out", str(out), "--seed",
+            str(seed), "--workers", "2", "--quiet", *[a for kv in sets for a in ("--set", kv)]]
+
+
 def history(run: Path) -> list[dict[str, str]]:
     """history.csv without the wall-clock column (the one thing allowed to differ)."""
     with open(run / "history.csv", newline="") as f:
@@ -115,10 +121,8 @@ def test_same_seed_gives_the_same_run_whatever_the_cpus_numerical_kernels(
     runs = []
     for name, env in (("here", None), ("other", other_kernels_env)):
         out = tmp_path / name
-        subprocess.run([sys.executable, "-m", "patagia.cli", "evolve", "--out", str(out),
-                        "--seed", "5", "--workers", "2", "--quiet",
-                        *[a for kv in TINY + ["stage1.energy=true"] for a in ("--set", kv)]],
-                       check=True, env=env, capture_output=True)
+        subprocess.run(evolve_cmd(out, 5, TINY + ["stage1.energy=true"]), check=True, env=env,
+                       capture_output=True)
         runs.append(out)
     assert history(runs[0]) == history(runs[1])
     assert run_files(runs[0]) == run_files(runs[1])
@@ -203,11 +207,8 @@ def test_resume_after_kill_9_equals_the_uninterrupted_run(tmp_path):
     evolve(cfg, tmp_path / "ref", seed=11, workers=2)
 
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "patagia.cli", "evolve", "--out", str(out), "--seed", "11",
-           "--workers", "2", "--quiet"]
-    for s in sets:
-        cmd += ["--set", s]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(evolve_cmd(out, 11, sets), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     killed_at = None
     while proc.poll() is None and time.monotonic() < deadline:

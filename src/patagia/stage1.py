@@ -105,8 +105,9 @@ def score(result: Any, cfg: Config) -> dict[str, Any]:
         eq11, end = 0.0, "blowup"
     fitness = eq11
     if needs_recording(cfg):
-        sound = end != "blowup" and not result.error
-        fitness = eq11 + energy_term(result.recording if sound else None, result, cfg)
+        # a flight MuJoCo stopped with an error is a blow-up too (its end_reason)
+        fitness = eq11 + energy_term(result.recording if end != "blowup" else None, result,
+                                     cfg)
     rec = {"fitness": fitness, "eq11": eq11}
     for k in METRICS:
         v = getattr(result, k)
