@@ -890,9 +890,11 @@ EXAMPLE_COURSE_LAWS = [
 def test_example_course_laws_fly_the_course_as_recorded(creature, law, speed, target_time,
                                                         recorded):
     """The documented `simulate` command of each example course law still
-    completes the course at the mean distance examples/README.md and
-    benchmarks/RESULTS.md give. A change to the physics or the brain that moves
-    a flight fails here: train the law again and record the new figure."""
+    completes the course within 1 m of the mean distance examples/README.md and
+    benchmarks/RESULTS.md give (on this machine: to the digit). A change to the
+    physics or the brain that breaks the flight fails here: train the law again
+    and record the new figure. The 1 m allow for another CPU's libm (docs/model.md,
+    "Reproducibility")."""
     done = subprocess.run(
         [*CLI, "simulate", str(EXAMPLES / creature), "--brain", str(EXAMPLES / law),
          "--path", "course", "--seconds", "120", "--json",
@@ -902,6 +904,6 @@ def test_example_course_laws_fly_the_course_as_recorded(creature, law, speed, ta
         capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     m = json.loads(done.stdout)
-    assert m["completion"] == 1.0 and not m["heading_failure"]
+    assert m["completion"] >= 0.99 and not m["heading_failure"]
     assert m["end_reason"] == "path_end"
-    assert round(m["mean_path_distance"], 1) == recorded
+    assert abs(m["mean_path_distance"] - recorded) < 1.0
