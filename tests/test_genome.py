@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -134,31 +133,3 @@ def test_developed_model_flies_exactly_like_its_exported_mjcf(tmp_path):
         np.testing.assert_allclose(getattr(m, name), getattr(c.model, name), rtol=1e-9,
                                    err_msg=name)
 
-
-EXAMPLES = Path(__file__).parent.parent / "examples"
-
-
-def _examples(kind: str) -> list[str]:
-    return sorted(p.name for p in EXAMPLES.glob("*.json")
-                  if json.loads(p.read_text()).get("format") == f"patagia.{kind}")
-
-
-@pytest.mark.parametrize("name", _examples("genome"))
-def test_example_genomes_load_and_fly(name):
-    """Every genome under examples/ is valid under the default ranges and flies
-    (a few seconds, as the README's `simulate` would)."""
-    from patagia.episode import fly_one
-
-    cfg = Config()
-    g = Genome.load(EXAMPLES / name, cfg.genome)
-    r = fly_one(develop(g, cfg), cfg, steps=40)
-    assert r.end_reason == "timeout" and r.time_aloft == pytest.approx(2.0)
-
-
-@pytest.mark.parametrize("name", _examples("brain"))
-def test_example_brains_load_and_belong_to_an_example_genome(name):
-    from patagia.brain import Brain
-
-    brain = Brain.load(EXAMPLES / name)
-    genomes = [Genome.load(EXAMPLES / g).to_dict() for g in _examples("genome")]
-    assert brain.genome.to_dict() in genomes

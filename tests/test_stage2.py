@@ -876,34 +876,3 @@ def test_evaluations_combine_as_means_and_the_worst_group():
     np.testing.assert_array_equal(m.mean_distance, [3.0, 5.0])
     assert m.groups == ["heading_failure", "blowup"]
 
-
-EXAMPLES = FilePath(__file__).parent.parent / "examples"
-# The course laws kept in examples/, flown with the settings examples/README.md
-# gives: (creature, law, start speed, target time, mean distance recorded there).
-EXAMPLE_COURSE_LAWS = [
-    ("energy_roll_seed1.json", "energy_roll_seed1_course_law.json", 34.0, 5.0, 19.0),
-    ("energy_slow_seed1.json", "energy_slow_seed1_course_law.json", 26.5, 3.5, 10.3),
-]
-
-
-@pytest.mark.parametrize("creature,law,speed,target_time,recorded", EXAMPLE_COURSE_LAWS)
-def test_example_course_laws_fly_the_course_as_recorded(creature, law, speed, target_time,
-                                                        recorded):
-    """The documented `simulate` command of each example course law still
-    completes the course within 1 m of the mean distance examples/README.md and
-    benchmarks/RESULTS.md give (on this machine: to the digit). A change to the
-    physics or the brain that breaks the flight fails here: train the law again
-    and record the new figure. The 1 m allow for another CPU's libm (docs/model.md,
-    "Reproducibility")."""
-    done = subprocess.run(
-        [*CLI, "simulate", str(EXAMPLES / creature), "--brain", str(EXAMPLES / law),
-         "--path", "course", "--seconds", "120", "--json",
-         "--set", "stage2.gyro=gravity", "--set", "stage2.hidden_ratio=0.14",
-         "--set", f"sim.speed={speed:g}", "--set", "stage2.path_glide_ratio=5",
-         "--set", f"stage2.target_time={target_time:g}"],
-        capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
-    m = json.loads(done.stdout)
-    assert m["completion"] >= 0.99 and not m["heading_failure"]
-    assert m["end_reason"] == "path_end"
-    assert abs(m["mean_path_distance"] - recorded) < 1.0

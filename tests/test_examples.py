@@ -1,0 +1,76 @@
+"""The files under examples/: every genome loads and flies, every brain belongs
+to an example genome, and every example course law still flies the course as
+examples/README.md and benchmarks/RESULTS.md record."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from patagia.config import Config
+from patagia.develop import develop
+from patagia.genome import Genome
+
+
+EXAMPLES = Path(__file__).parent.parent / "examples"
+
+
+def _examples(kind: str) -> list[str]:
+    return sorted(p.name for p in EXAMPLES.glob("*.json")
+                  if json.loads(p.read_text()).get("format") == f"patagia.{kind}")
+
+
+@pytest.mark.parametrize("name", _examples("genome"))
+def test_example_genomes_load_and_fly(name):
+    """Every genome under examples/ is valid under the default ranges and flies
+    (a few seconds, as the README's `simulate` would)."""
+    from patagia.episode import fly_one
+
+    cfg = Config()
+    g = Genome.load(EXAMPLES / name, cfg.genome)
+    r = fly_one(develop(g, cfg), cfg, steps=40)
+    assert r.end_reason == "timeout" and r.time_aloft == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("name", _examples("brain"))
+def test_example_brains_load_and_belong_to_an_example_genome(name):
+    from patagia.brain import Brain
+
+    brain = Brain.load(EXAMPLES / name)
+    genomes = [Genome.load(EXAMPLES / g).to_dict() for g in _examples("genome")]
+    assert brain.genome.to_dict() in genomes
+
+
+# The course laws kept in examples/, flown with the settings examples/README.md
+# gives: (creature, law, start speed, target time, mean distance recorded there).
+EXAMPLE_COURSE_LAWS = [
+    ("energy_roll_seed1.json", "energy_roll_seed1_course_law.json", 34.0, 5.0, 19.0),
+    ("energy_slow_seed1.json", "energy_slow_seed1_course_law.json", 26.5, 3.5, 10.3),
+]
+
+
+@pytest.mark.parametrize("creature,law,speed,target_time,recorded", EXAMPLE_COURSE_LAWS)
+def test_example_course_laws_fly_the_course_as_recorded(creature, law, speed, target_time,
+                                                        recorded):
+    """The documented `simulate` command of each example course law still
+    completes the course within 1 m of the mean distance examples/README.md and
+    benchmarks/RESULTS.md give (on this machine: to the digit). A change to the
+    physics or the brain that breaks the flight fails here: train the law again
+    and record the new figure. The 1 m allow for another CPU's libm (docs/model.md,
+    "Reproducibility")."""
+    done = subprocess.run(
+        [sys.executable, "-m", "patagia.cli", "simulate", str(EXAMPLES / creature), "--brain", str(EXAMPLES / law),
+         "--path", "course", "--seconds", "120", "--json",
+         "--set", "stage2.gyro=gravity", "--set", "stage2.hidden_ratio=0.14",
+         "--set", f"sim.speed={speed:g}", "--set", "stage2.path_glide_ratio=5",
+         "--set", f"stage2.target_time={target_time:g}"],
+        capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    m = json.loads(done.stdout)
+    assert m["completion"] >= 0.99 and not m["heading_failure"]
+    assert m["end_reason"] == "path_end"
+    assert abs(m["mean_path_distance"] - recorded) < 1.0
