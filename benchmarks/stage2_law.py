@@ -51,16 +51,32 @@ N_PARAMS = 12
 HIDDEN_RATIO = 0.14  # H = 6 for the glider's 16 wing DOFs (45 inputs)
 OUTPUT_SCALE = 0.1  # a steady tail or aileron offset of a few degrees already turns hard
 RATE = 20.0  # 1 / control step: a difference of g over one step as a rate
+SPEED_PARAMS = 4  # --speed-unit: gain, set speed, tail spread and wing θ outputs
+SPEED_GAIN = 10.0  # gain 1: 5 m/s over the set speed is 1 at the speed unit's input
+SPEED_SET = 30.0  # set speed at its parameter 0, m/s (10 m/s a unit)
 
 
 def law_weights(p: np.ndarray, layout, names: list[str], segment: int,
-                keep_cycle: bool = False, roll: str = "aileron") -> np.ndarray:
+                keep_cycle: bool = False, roll: str = "aileron", collective: bool = False,
+                speed_unit: bool = False, velocity_scale: float = 0.0,
+                velocity: bool = False) -> np.ndarray:
     """The full weight vector of the structured law with parameters `p`
     (`keep_cycle`: leave the creature's own cycle duration, for a flapper;
     `roll = "tail"`: the roll unit twists the tail instead of scaling the
-    aileron segments, so it acts every step rather than once a cycle)."""
+    aileron segments, so it acts every step rather than once a cycle;
+    `collective`, `speed_unit`, `velocity`: the extra weights of --collective,
+    --speed-unit and --velocity, in that order after the twelve; `velocity_scale`:
+    stage2.velocity_scale, which the speed unit's set speed needs)."""
     a, b, e, o1, c, d, f, o2, k, o3, q, q2 = p[:N_PARAMS]
-    collective = p[N_PARAMS] if len(p) > N_PARAMS else 0.0  # --collective
+    extra = list(p[N_PARAMS:])
+    col = extra.pop(0) if collective else 0.0
+    if speed_unit:
+        if not keep_cycle:
+            raise ValueError("the speed unit is hidden neuron 5, the cycle unit's: "
+                             "it needs keep_cycle")
+        gain, set_speed, o_spread, o_wing = extra[:SPEED_PARAMS]
+        extra = extra[SPEED_PARAMS:]
+    v_roll, v_pitch = extra[:2] if velocity else (0.0, 0.0)
     nu = layout.n_dofs
     jl, jr = names.index(f"L{segment}_theta"), names.index(f"R{segment}_theta")
     reg_y, reg_x = 2 * names.index("L0_psi") + 1, 2 * names.index("R0_psi") + 1  # phases
@@ -72,6 +88,7 @@ def law_weights(p: np.ndarray, layout, names: list[str], segment: int,
     w1[0, prev + reg_y] = -q * RATE
     w1[1, 2], w1[1, 6], w1[1, 8] = c, d + q2 * RATE, f
     w1[1, prev + reg_x] = -q2 * RATE
+    w1[0, 4], w1[1, 5] = v_roll, v_pitch  # --velocity: the velocity's body y and z
     w1[2, 1] = k
     w1[3, 7], w1[4, 6] = 2.0, 2.0   # bipolar sigmoid twice, x2 each: about g itself
     w1[5, layout.n_in - 1] = 10.0   # bias
@@ -80,12 +97,21 @@ def law_weights(p: np.ndarray, layout, names: list[str], segment: int,
     else:
         w2[2 * jl, 0], w2[2 * jr, 0] = o1 * OUTPUT_SCALE, -o1 * OUTPUT_SCALE
     # the pitch unit on both sides alike: more (or less) of the segment's pose and beat
-    w2[2 * jl, 1] = w2[2 * jr, 1] = collective * OUTPUT_SCALE
+    w2[2 * jl, 1] = w2[2 * jr, 1] = col * OUTPUT_SCALE
     w2[2 * nu, 1] = o2 * OUTPUT_SCALE        # tail bend
     w2[2 * nu + 1, 2] = o3 * OUTPUT_SCALE    # tail twist
     w2[reg_y, 3], w2[reg_x, 4] = 2.0, 2.0
     if not keep_cycle:
         w2[2 * nu + 3, 5] = -10.0            # cycle duration: its minimum
+    elif speed_unit:  # hidden 5 <- speed along the body above a set speed
+        v_scale = SPEED_GAIN * gain
+        w1[5, 3] = v_scale
+        w1[5, layout.n_in - 1] = -v_scale * velocity_scale * (SPEED_SET + 10.0 * set_speed)
+        w2[2 * nu + 2, 5] = o_spread         # -> tail spread (tail area: lift and drag)
+        for side in "LR":                    # -> every segment's θ scaling, both sides
+            for j, name in enumerate(names):
+                if name.startswith(side) and name.endswith("_theta"):
+                    w2[2 * j, 5] += o_wing * OUTPUT_SCALE
     return np.concatenate([w1.ravel(), w2.ravel()])
 
 
@@ -134,6 +160,15 @@ def main() -> None:
     ap.add_argument("--collective", action="store_true",
                     help="a 13th weight: the pitch unit also scales the aileron segment's "
                     "θ alike on both sides (lift and thrust in a banked turn)")
+    ap.add_argument("--speed-unit", action="store_true",
+                    help="four more weights, with --keep-cycle (the cycle unit is then "
+                    "free): hidden 5 reads the speed along the body above a set speed and "
+                    "sets the tail spread and every segment's θ scaling (a brake, or more "
+                    "lift, where a path descends steeper than the creature glides)")
+    ap.add_argument("--velocity", action="store_true",
+                    help="two more weights: the velocity's body y into the roll unit and "
+                    "its body z into the pitch unit (with the target's, the angle between "
+                    "where the creature flies and where the target is)")
     ap.add_argument("--keep-cycle", action="store_true",
                     help="keep the creature's own cycle duration (a flapping creature: the "
                     "0.2 s minimum would triple its wingbeat); its scalings then change "
@@ -142,6 +177,9 @@ def main() -> None:
     ap.add_argument("--popsize", type=int, default=16)
     ap.add_argument("--sigma", type=float, default=1.0)
     ap.add_argument("--start", type=Path, help="parameters to start from (law.npy)")
+    ap.add_argument("--extra-sigma", type=float, metavar="S",
+                    help="the start spread of the weights --start lacks (--collective, "
+                    "--speed-unit, --velocity), where --sigma is small for those it has")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--smooth", type=float, default=0.0, metavar="W",
@@ -184,13 +222,20 @@ def main() -> None:
     def flight_steps(paths: list) -> int:
         return a.steps or int(max(p.length for p in paths) / a.cruise / cfg.sim.control_dt)
 
-    n_params = N_PARAMS + (1 if a.collective else 0)
+    if a.speed_unit and not a.keep_cycle:
+        raise SystemExit("--speed-unit needs --keep-cycle (hidden 5 is otherwise the "
+                         "cycle unit)")
+    n_params = (N_PARAMS + (1 if a.collective else 0) + (SPEED_PARAMS if a.speed_unit else 0)
+                + (2 if a.velocity else 0))
     x0 = np.zeros(n_params)
-    if a.start:  # a start without the collective weight gets it at zero
+    if a.start:  # a start without the extra weights gets them at zero
         start = np.load(a.start)
         x0[:min(n_params, len(start))] = start[:n_params]
-    es = cma.CMAEvolutionStrategy(x0, a.sigma, {"popsize": a.popsize, "seed": a.seed,
-                                                "verbose": -9})
+    options = {"popsize": a.popsize, "seed": a.seed, "verbose": -9}
+    if a.extra_sigma is not None:
+        have = len(np.load(a.start)) if a.start else 0
+        options["CMA_stds"] = [1.0] * have + [a.extra_sigma / a.sigma] * (n_params - have)
+    es = cma.CMAEvolutionStrategy(x0, a.sigma, options)
     a.out.mkdir(parents=True, exist_ok=True)
     best = (np.inf, x0, 0.0, 0.0)
     rows = []
@@ -199,7 +244,9 @@ def main() -> None:
         xs = es.ask()
         paths = training_paths(gen)
         steps = flight_steps(paths)
-        weights = [law_weights(x, layout, names, a.aileron_segment, a.keep_cycle, a.roll)
+        weights = [law_weights(x, layout, names, a.aileron_segment, a.keep_cycle, a.roll,
+                               a.collective, a.speed_unit, cfg.stage2.velocity_scale,
+                               a.velocity)
                    for x in xs]
         objectives, evs = [], []
         for tr in trainers:
@@ -225,7 +272,8 @@ def main() -> None:
     if random_spec:  # each generation flew other paths: the search's mean, not a lucky draw
         best = (np.nan, np.asarray(es.result.xfavorite), np.nan, np.nan)
     np.save(a.out / "law.npy", best[1])
-    w = law_weights(best[1], layout, names, a.aileron_segment, a.keep_cycle, a.roll)
+    w = law_weights(best[1], layout, names, a.aileron_segment, a.keep_cycle, a.roll,
+                    a.collective, a.speed_unit, cfg.stage2.velocity_scale, a.velocity)
     Brain(genome, layout, w).save(a.out / "law.json")
     # the config the search flew: a stage-1 run folder's own config.toml (a start
     # roll, say) is not what it flew, so `simulate RUN` needs this one as --config

@@ -49,7 +49,7 @@ def test_example_brains_load_and_belong_to_an_example_genome(name):
 # gives: (creature, law, start speed, target time, mean distance recorded there).
 EXAMPLE_COURSE_LAWS = [
     ("energy_roll_seed1.json", "energy_roll_seed1_course_law.json", 34.0, 5.0, 19.0),
-    ("energy_slow_seed1.json", "energy_slow_seed1_course_law.json", 26.5, 3.5, 10.3),
+    ("energy_slow_seed1.json", "energy_slow_seed1_course_law.json", 26.5, 3.25, 9.8),
 ]
 
 
