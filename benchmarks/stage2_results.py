@@ -156,7 +156,9 @@ def compare_figure(recs: list[dict], population: int, out: Path) -> None:
         axes[0].plot(evals, best, **kw)
         axes[1].plot(evals, rec["curve_completion"], **kw)
         axes[2].plot(evals, rec["curve_distance"], **kw)
-    axes[0].set_yscale("symlog", linthresh=1e4)
+    if max(np.max(np.abs(r["curve_best"])) for r in recs) >= 1e4:  # group penalties P, Q
+        axes[0].set_yscale("symlog", linthresh=1e4)
+    axes[1].set_ylim(-0.02, 1.02)
     axes[0].set_ylabel("generation's best fitness (eq. 12-13, lower is better)")
     axes[1].set_ylabel("completion of the generation's best (re-flown)")
     axes[2].set_ylabel("mean distance of the generation's best (m)")
