@@ -560,6 +560,30 @@ def test_train_ga_never_loses_its_best_on_a_stationary_objective(ga_run):
     assert (ga_run / "best.xml").read_text().startswith("<mujoco")
 
 
+def test_a_short_train_run_improves_on_its_first_generation_and_on_the_stage1_gait(tmp_path):
+    """The hand-made glider learns something of a left turn in 60 evaluations: the
+    best fitness falls over the generations, and the best brain beats the zero brain
+    (the stage-1 gait, which flies straight on) on the same objective."""
+    glider = FilePath(__file__).resolve().parent.parent / "examples" / "glider.json"
+    out = tmp_path / "run"
+    done = subprocess.run(
+        [*CLI, "train", "--creature", str(glider), "--path", "left", "--out", str(out),
+         "--quiet", "--workers", "2", "--seed", "1", "--set", "stage2.population=10",
+         "--set", "stage2.generations=6", "--set", "stage2.steps=600",
+         "--set", "stage2.check_alpha=1.0", "--set", "stage2.hidden_ratio=0.2"],
+        capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    best = [float(r["best"]) for r in _history(out)]
+    assert all(b1 <= b0 for b0, b1 in zip(best, best[1:], strict=False))
+    assert best[-1] < best[0] - 10.0  # eq. 12 integrates over 30 s: tens, not rounding
+    trainer, check = _run_trainer(out)
+    brain = Brain.load(out / "best.json")
+    zero = np.zeros(trainer.layout.n_weights)
+    ev, _ = trainer.evaluate([brain.weights, zero], [builtin("left")], check)
+    assert ev.fitness[0] == best[-1]
+    assert ev.fitness[0] < ev.fitness[1]
+
+
 def test_train_check_time_follows_eq14(cmaes_run):
     rows = _history(cmaes_run)
     period, alpha = 100 * 0.05, 0.25
