@@ -228,12 +228,13 @@ def main() -> None:
     n_params = (N_PARAMS + (1 if a.collective else 0) + (SPEED_PARAMS if a.speed_unit else 0)
                 + (2 if a.velocity else 0))
     x0 = np.zeros(n_params)
+    have = 0  # how many of the weights the start gives
     if a.start:  # a start without the extra weights gets them at zero
         start = np.load(a.start)
-        x0[:min(n_params, len(start))] = start[:n_params]
+        have = min(n_params, len(start))
+        x0[:have] = start[:have]
     options = {"popsize": a.popsize, "seed": a.seed, "verbose": -9}
     if a.extra_sigma is not None:
-        have = len(np.load(a.start)) if a.start else 0
         options["CMA_stds"] = [1.0] * have + [a.extra_sigma / a.sigma] * (n_params - have)
     es = cma.CMAEvolutionStrategy(x0, a.sigma, options)
     a.out.mkdir(parents=True, exist_ok=True)

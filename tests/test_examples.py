@@ -63,8 +63,8 @@ def test_example_course_laws_fly_the_course_as_recorded(creature, law, speed, ta
     and record the new figure. The 1 m allow for another CPU's libm (docs/model.md,
     "Reproducibility")."""
     done = subprocess.run(
-        [sys.executable, "-m", "patagia.cli", "simulate", str(EXAMPLES / creature), "--brain", str(EXAMPLES / law),
-         "--path", "course", "--seconds", "120", "--json",
+        [sys.executable, "-m", "patagia.cli", "simulate", str(EXAMPLES / creature),
+         "--brain", str(EXAMPLES / law), "--path", "course", "--seconds", "120", "--json",
          "--set", "stage2.gyro=gravity", "--set", "stage2.hidden_ratio=0.14",
          "--set", f"sim.speed={speed:g}", "--set", "stage2.path_glide_ratio=5",
          "--set", f"stage2.target_time={target_time:g}"],

@@ -899,4 +899,3 @@ def test_evaluations_combine_as_means_and_the_worst_group():
     np.testing.assert_array_equal(m.completion, [0.75, 0.5])
     np.testing.assert_array_equal(m.mean_distance, [3.0, 5.0])
     assert m.groups == ["heading_failure", "blowup"]
-
