@@ -4,6 +4,7 @@
 #pragma once
 
 #include <array>
+#include <limits>
 #include <vector>
 
 #include <mujoco/mujoco.h>
@@ -12,18 +13,20 @@ namespace patagia {
 
 using Vec3 = std::array<double, 3>;
 
-// Coefficient curves (DESIGN §2.4), all angles in radians.
+// Coefficient curves (DESIGN.md §2.4), all angles in radians. No defaults
+// here: Table 1 lives in config.py, and Python sets every field (NaN until then).
 struct AeroParams {
-  bool enabled = true;
-  double rho = 1.21;       // air density, kg/m^3 (Table 1)
-  double cl0 = 0.15;       // lift at zero angle of attack
-  double cl_slope = 4.0;   // dCL/dalpha, 1/rad
-  double alpha_stall = 17.0 * 3.14159265358979323846 / 180.0;
-  double stall_sharpness = 50.0;  // M
-  double cd0 = 0.05;
-  double induced = 0.08;   // ki
-  double cd_max = 1.2;
-  double body_cd = 1.0;    // C_D of the fuselage cylinder (eqs. 7-10)
+  static constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
+  bool enabled = false;
+  double rho = kUnset;              // air density, kg/m^3
+  double cl0 = kUnset;              // lift at zero angle of attack
+  double cl_slope = kUnset;         // dCL/dalpha, 1/rad
+  double alpha_stall = kUnset;      // rad
+  double stall_sharpness = kUnset;  // M
+  double cd0 = kUnset;
+  double induced = kUnset;          // ki
+  double cd_max = kUnset;
+  double body_cd = kUnset;          // C_D of the fuselage cylinder (eqs. 7-10)
 };
 
 // One flat aerodynamic surface element, fixed in the frame of `body`.
@@ -38,7 +41,7 @@ struct Patch {
 struct TailPose {
   double bend = 0.0;    // incidence about the body's y axis, rad
   double twist = 0.0;   // roll about the fan midline, rad
-  double spread = 1.0;  // fan angle, rad
+  double spread = 0.0;  // fan angle, rad
 };
 
 struct Tail {
@@ -48,7 +51,7 @@ struct Tail {
 
 // Fuselage cylinder (capsule of cylinder length `length` along body x).
 struct Fuselage {
-  int body = 1;
+  int body = 0;
   double radius = 0.0;
   double length = 0.0;
 };

@@ -5,6 +5,7 @@
 
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
+#include <nanobind/stl/array.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
@@ -20,7 +21,6 @@ namespace patagia {
 namespace {
 
 using CArray = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
-using IArray = nb::ndarray<const int32_t, nb::c_contig, nb::device::cpu>;
 using OutArray = nb::ndarray<nb::numpy, double>;
 
 // A Creature plus a reference that keeps its Python-owned MjModel alive.
@@ -35,96 +35,50 @@ OutArray to_numpy(std::vector<double> values, std::vector<size_t> shape) {
   return OutArray(owned->data(), shape.size(), shape.data(), owner);
 }
 
-Vec3 vec3(const CArray& a) {
-  if (a.size() != 3) throw nb::value_error("expected 3 values");
-  return {a.data()[0], a.data()[1], a.data()[2]};
-}
-
-PyCreature make_creature(nb::object model, uintptr_t model_address, int fuselage_body,
-                         double fuselage_radius, double fuselage_length, double tail_radius,
-                         CArray tail_vertex, double tail_bend, double tail_twist,
-                         double tail_spread, CArray film_vertices, IArray film_body,
-                         int film_subdivisions, IArray act_qposadr, IArray act_dofadr,
-                         CArray act_amplitude, CArray act_kp, CArray act_kv,
-                         CArray act_tau_max, CArray act_points, double cycle, double mass) {
-  PyCreature py;
-  py.model_ref = model;
-  Creature& c = py.creature;
-  c.model = reinterpret_cast<const mjModel*>(model_address);
-  c.fuselage = {fuselage_body, fuselage_radius, fuselage_length};
-  c.tail.radius = tail_radius;
-  c.tail.vertex = vec3(tail_vertex);
-  c.tail_pose = {tail_bend, tail_twist, tail_spread};
-  const size_t nf = film_body.size();
-  if (film_vertices.size() != nf * 9) throw nb::value_error("film_vertices must be (F, 3, 3)");
-  for (size_t f = 0; f < nf; ++f) {
-    const double* v = film_vertices.data() + 9 * f;
-    subdivide_triangle(film_body.data()[f], {v[0], v[1], v[2]}, {v[3], v[4], v[5]},
-                       {v[6], v[7], v[8]}, film_subdivisions, &c.films);
-  }
-  const size_t na = act_qposadr.size();
-  if (act_dofadr.size() != na || act_amplitude.size() != na || act_kp.size() != na ||
-      act_kv.size() != na || act_tau_max.size() != na)
-    throw nb::value_error("actuator arrays must all have one entry per actuator");
-  const size_t np = na ? act_points.size() / na : 0;
-  if (act_points.size() != na * np) throw nb::value_error("act_points must be (A, Nc)");
-  for (size_t j = 0; j < na; ++j) {
-    Actuator a;
-    a.qposadr = act_qposadr.data()[j];
-    a.dofadr = act_dofadr.data()[j];
-    a.amplitude = act_amplitude.data()[j];
-    a.kp = act_kp.data()[j];
-    a.kv = act_kv.data()[j];
-    a.tau_max = act_tau_max.data()[j];
-    a.points.assign(act_points.data() + j * np, act_points.data() + (j + 1) * np);
-    c.actuators.push_back(std::move(a));
-  }
-  c.cycle = cycle;
-  c.mass = mass;
-  return py;
-}
-
-nb::dict result_dict(const Result& r) {
+// A recording as a dict of numpy arrays, None when nothing was recorded. The
+// arrays view one heap copy of the recording (no further copy), which they
+// keep alive; they do not point into the Result.
+nb::object recording_dict(Recording&& recording) {
+  if (recording.time.empty()) return nb::none();
+  auto* rec = new Recording(std::move(recording));
+  nb::capsule owner(rec, [](void* p) noexcept { delete static_cast<Recording*>(p); });
+  const size_t rows = rec->time.size();
+  auto view = [&](std::vector<double>& v, std::initializer_list<size_t> shape) {
+    return nb::cast(OutArray(v.data(), shape.size(), shape.begin(), owner));
+  };
   nb::dict out;
-  out["fitness"] = r.fitness;
-  out["time_aloft"] = r.time_aloft;
-  out["end_reason"] = static_cast<int>(r.end_reason);
-  out["distance_forward"] = r.distance_forward;
-  out["mean_speed"] = r.mean_speed;
-  out["mean_sink_rate"] = r.mean_sink_rate;
-  out["mean_power_per_kg"] = r.mean_power_per_kg;
-  out["final_position"] = nb::make_tuple(r.final_position[0], r.final_position[1],
-                                         r.final_position[2]);
-  out["steps"] = r.steps;
-  out["error"] = r.error;
-  out["path_fitness"] = r.path_fitness;
-  out["group"] = static_cast<int>(r.group);
-  out["heading_failure"] = r.heading_failure;
-  out["mean_path_distance"] = r.mean_path_distance;
-  out["max_path_distance"] = r.max_path_distance;
-  out["completion"] = r.completion;
-  const Recording& rec = r.recording;
-  if (!rec.time.empty()) {
-    const size_t rows = rec.time.size();
-    nb::dict recd;
-    recd["time"] = to_numpy(rec.time, {rows});
-    recd["qpos"] = to_numpy(rec.qpos, {rows, static_cast<size_t>(rec.nq)});
-    recd["qvel"] = to_numpy(rec.qvel, {rows, static_cast<size_t>(rec.nv)});
-    recd["target"] = to_numpy(rec.target, {rows, static_cast<size_t>(rec.nu)});
-    recd["energy"] = to_numpy(rec.energy, {rows});
-    recd["tail_pose"] = to_numpy(rec.tail_pose, {rows, 3});
-    if (!rec.path_target.empty()) recd["path_target"] = to_numpy(rec.path_target, {rows, 3});
-    if (!rec.outputs.empty())
-      recd["outputs"] = to_numpy(rec.outputs, {rows, static_cast<size_t>(rec.n_out)});
-    out["recording"] = recd;
-  }
+  out["time"] = view(rec->time, {rows});
+  out["qpos"] = view(rec->qpos, {rows, static_cast<size_t>(rec->nq)});
+  out["qvel"] = view(rec->qvel, {rows, static_cast<size_t>(rec->nv)});
+  out["target"] = view(rec->target, {rows, static_cast<size_t>(rec->nu)});
+  out["energy"] = view(rec->energy, {rows});
+  out["tail_pose"] = view(rec->tail_pose, {rows, 3});
+  if (!rec->path_target.empty()) out["path_target"] = view(rec->path_target, {rows, 3});
+  if (!rec->outputs.empty())
+    out["outputs"] = view(rec->outputs, {rows, static_cast<size_t>(rec->n_out)});
   return out;
 }
 
-std::vector<nb::dict> py_run_batch(const std::vector<PyCreature*>& creatures,
-                                   const EpisodeSettings& settings, int threads,
-                                   const std::vector<const Brain*>& brains,
-                                   const std::vector<const Path*>& paths) {
+// An enum member's bound name ("timeout", ...), and back.
+template <typename E>
+nb::object enum_name(E value) {
+  return nb::cast(value).attr("name");
+}
+
+template <typename E>
+E enum_value(const std::string& name) {
+  nb::object members = nb::type<E>().attr("__members__");
+  nb::object member = members.attr("get")(name);
+  if (member.is_none())
+    throw nb::value_error(("unknown name '" + name + "' (expected one of " +
+                           nb::cast<std::string>(nb::str(nb::tuple(members))) + ")").c_str());
+  return nb::cast<E>(member);
+}
+
+std::vector<Result> py_run_batch(const std::vector<PyCreature*>& creatures,
+                                 const EpisodeSettings& settings, int threads,
+                                 const std::vector<const Brain*>& brains,
+                                 const std::vector<const Path*>& paths) {
   if (!brains.empty() && brains.size() != creatures.size())
     throw nb::value_error("brains must be empty or one per creature");
   if (!paths.empty() && paths.size() != creatures.size())
@@ -138,39 +92,19 @@ std::vector<nb::dict> py_run_batch(const std::vector<PyCreature*>& creatures,
     if (!paths.empty()) job.path = paths[i];
     jobs.push_back(job);
   }
-  std::vector<Result> results;
-  {
-    nb::gil_scoped_release release;
-    results = run_batch(jobs, settings, threads);
-  }
-  std::vector<nb::dict> out;
-  out.reserve(results.size());
-  for (const Result& r : results) out.push_back(result_dict(r));
-  return out;
+  nb::gil_scoped_release release;
+  return run_batch(jobs, settings, threads);
 }
 
-// Aero wrench on every body (nbody, 6) for a given state.
 OutArray py_aero_wrench(const PyCreature& py, CArray qpos, CArray qvel,
                         const AeroParams& params, double tail_bend, double tail_twist,
                         double tail_spread) {
-  const Creature& c = py.creature;
-  const mjModel* m = c.model;
+  const mjModel* m = py.creature.model;
   if (qpos.size() != static_cast<size_t>(m->nq) || qvel.size() != static_cast<size_t>(m->nv))
     throw nb::value_error("qpos/qvel sizes do not match the model");
-  ErrorGuard guard;
-  mjData* d = mj_makeData(m);
-  if (!d) throw std::runtime_error("mj_makeData failed");
-  mju_copy(d->qpos, qpos.data(), m->nq);
-  mju_copy(d->qvel, qvel.data(), m->nv);
-  mj_kinematics(m, d);
-  mj_comPos(m, d);
-  mj_comVel(m, d);
-  AeroScratch scratch;
-  apply_aero(m, d, params, c.films, c.tail, {tail_bend, tail_twist, tail_spread}, c.fuselage,
-             &scratch);
-  std::vector<double> out(d->xfrc_applied, d->xfrc_applied + 6 * m->nbody);
-  mj_deleteData(d);
-  return to_numpy(std::move(out), {static_cast<size_t>(m->nbody), 6});
+  return to_numpy(aero_wrench(py.creature, qpos.data(), qvel.data(), params,
+                              {tail_bend, tail_twist, tail_spread}),
+                  {static_cast<size_t>(m->nbody), 6});
 }
 
 nb::dict patches_dict(const std::vector<Patch>& patches) {
@@ -247,26 +181,83 @@ NB_MODULE(_core, m) {
       .def_rw("gyro_scale", &EpisodeSettings::gyro_scale)
       .def_rw("gyro_gravity", &EpisodeSettings::gyro_gravity);
 
+  // the names of the end reasons and groups, stated once (Python reads them here)
+  nb::enum_<EndReason>(m, "EndReason")
+      .value("timeout", EndReason::kTimeout)
+      .value("ground", EndReason::kGround)
+      .value("blowup", EndReason::kBlowup)
+      .value("culled", EndReason::kCulled)
+      .value("path_end", EndReason::kPathEnd);
+  nb::enum_<Group>(m, "Group")
+      .value("survivor", Group::kSurvivor)
+      .value("heading_failure", Group::kHeadingFailure)
+      .value("blowup", Group::kBlowup);
+
+  nb::class_<Result>(m, "Result")
+      .def(nb::init<>())
+      .def(nb::init<const Result&>(), "other"_a)
+      .def_rw("fitness", &Result::fitness)
+      .def_rw("time_aloft", &Result::time_aloft)
+      .def_prop_rw("end_reason", [](const Result& r) { return enum_name(r.end_reason); },
+                   [](Result& r, const std::string& name) {
+                     r.end_reason = enum_value<EndReason>(name);
+                   })
+      .def_rw("distance_forward", &Result::distance_forward)
+      .def_rw("mean_speed", &Result::mean_speed)
+      .def_rw("mean_sink_rate", &Result::mean_sink_rate)
+      .def_rw("mean_power_per_kg", &Result::mean_power_per_kg)
+      .def_rw("final_position", &Result::final_position)
+      .def_rw("steps", &Result::steps)
+      .def_rw("error", &Result::error)
+      .def_prop_ro("recording",
+                   [](const Result& r) { return recording_dict(Recording(r.recording)); },
+                   "The recording as a dict of arrays (a copy), or None.")
+      .def("take_recording",
+           [](Result& r) {
+             Recording taken = std::move(r.recording);
+             r.recording = Recording();
+             return recording_dict(std::move(taken));
+           },
+           "The recording as a dict of arrays, moved out of this Result (no copy), or None.")
+      .def_rw("path_fitness", &Result::path_fitness)
+      .def_prop_rw("group", [](const Result& r) { return enum_name(r.group); },
+                   [](Result& r, const std::string& name) { r.group = enum_value<Group>(name); })
+      .def_rw("heading_failure", &Result::heading_failure)
+      .def_rw("mean_path_distance", &Result::mean_path_distance)
+      .def_rw("max_path_distance", &Result::max_path_distance)
+      .def_rw("completion", &Result::completion);
+
+  nb::class_<CreatureSpec>(m, "CreatureSpec")
+      .def(nb::init<>())
+      .def_rw("fuselage_body", &CreatureSpec::fuselage_body)
+      .def_rw("fuselage_radius", &CreatureSpec::fuselage_radius)
+      .def_rw("fuselage_length", &CreatureSpec::fuselage_length)
+      .def_rw("tail_radius", &CreatureSpec::tail_radius)
+      .def_rw("tail_vertex", &CreatureSpec::tail_vertex)
+      .def_rw("tail_bend", &CreatureSpec::tail_bend)
+      .def_rw("tail_twist", &CreatureSpec::tail_twist)
+      .def_rw("tail_spread", &CreatureSpec::tail_spread)
+      .def_rw("film_vertices", &CreatureSpec::film_vertices)
+      .def_rw("film_body", &CreatureSpec::film_body)
+      .def_rw("film_subdivisions", &CreatureSpec::film_subdivisions)
+      .def_rw("act_qposadr", &CreatureSpec::act_qposadr)
+      .def_rw("act_dofadr", &CreatureSpec::act_dofadr)
+      .def_rw("act_amplitude", &CreatureSpec::act_amplitude)
+      .def_rw("act_kp", &CreatureSpec::act_kp)
+      .def_rw("act_kv", &CreatureSpec::act_kv)
+      .def_rw("act_tau_max", &CreatureSpec::act_tau_max)
+      .def_rw("act_points", &CreatureSpec::act_points)
+      .def_rw("cycle", &CreatureSpec::cycle)
+      .def_rw("mass", &CreatureSpec::mass);
+
   nb::class_<PyCreature>(m, "Creature")
       .def("__init__",
-           [](PyCreature* self, nb::object model, uintptr_t address, int fuselage_body,
-              double fuselage_radius, double fuselage_length, double tail_radius,
-              CArray tail_vertex, double tail_bend, double tail_twist, double tail_spread,
-              CArray film_vertices, IArray film_body, int film_subdivisions,
-              IArray act_qposadr, IArray act_dofadr, CArray act_amplitude, CArray act_kp,
-              CArray act_kv, CArray act_tau_max, CArray act_points, double cycle,
-              double mass) {
-             new (self) PyCreature(make_creature(
-                 model, address, fuselage_body, fuselage_radius, fuselage_length, tail_radius,
-                 tail_vertex, tail_bend, tail_twist, tail_spread, film_vertices, film_body,
-                 film_subdivisions, act_qposadr, act_dofadr, act_amplitude, act_kp, act_kv,
-                 act_tau_max, act_points, cycle, mass));
+           [](PyCreature* self, nb::object model, const CreatureSpec& spec) {
+             const auto address = nb::cast<uintptr_t>(model.attr("_address"));
+             new (self) PyCreature{make_creature(reinterpret_cast<const mjModel*>(address), spec),
+                                   model};
            },
-           "model"_a, "model_address"_a, "fuselage_body"_a, "fuselage_radius"_a,
-           "fuselage_length"_a, "tail_radius"_a, "tail_vertex"_a, "tail_bend"_a,
-           "tail_twist"_a, "tail_spread"_a, "film_vertices"_a, "film_body"_a,
-           "film_subdivisions"_a, "act_qposadr"_a, "act_dofadr"_a, "act_amplitude"_a,
-           "act_kp"_a, "act_kv"_a, "act_tau_max"_a, "act_points"_a, "cycle"_a, "mass"_a)
+           "model"_a, "spec"_a, "The creature of `spec` on `model` (a mujoco.MjModel, kept alive).")
       .def_prop_ro("film_patches",
                    [](const PyCreature& c) { return patches_dict(c.creature.films); })
       .def("tail_patches",
@@ -278,9 +269,23 @@ NB_MODULE(_core, m) {
            },
            "bend"_a, "twist"_a, "spread"_a);
 
+  nb::class_<NetLayout>(m, "NetLayout")
+      .def(nb::init<>())
+      .def_rw("n_wing", &NetLayout::n_wing)
+      .def_rw("in_target", &NetLayout::in_target)
+      .def_rw("in_velocity", &NetLayout::in_velocity)
+      .def_rw("in_gyro", &NetLayout::in_gyro)
+      .def_rw("in_previous", &NetLayout::in_previous)
+      .def_rw("n_previous", &NetLayout::n_previous)
+      .def_rw("in_bias", &NetLayout::in_bias)
+      .def_rw("out_wing", &NetLayout::out_wing)
+      .def_rw("out_tail", &NetLayout::out_tail)
+      .def_rw("out_cycle", &NetLayout::out_cycle);
+
   nb::class_<Brain>(m, "Brain")
       .def("__init__",
-           [](Brain* self, int n_in, int n_hidden, int n_out, CArray w1, CArray w2) {
+           [](Brain* self, int n_in, int n_hidden, int n_out, CArray w1, CArray w2,
+              const NetLayout& layout) {
              if (n_in < 1 || n_hidden < 1 || n_out < 1)
                throw nb::value_error("brain sizes must be positive");
              if (w1.size() != static_cast<size_t>(n_in) * n_hidden ||
@@ -290,11 +295,13 @@ NB_MODULE(_core, m) {
              self->n_in = n_in, self->n_hidden = n_hidden, self->n_out = n_out;
              self->w1.assign(w1.data(), w1.data() + w1.size());
              self->w2.assign(w2.data(), w2.data() + w2.size());
+             self->layout = layout;
            },
-           "n_in"_a, "n_hidden"_a, "n_out"_a, "w1"_a, "w2"_a)
+           "n_in"_a, "n_hidden"_a, "n_out"_a, "w1"_a, "w2"_a, "layout"_a = NetLayout())
       .def_ro("n_in", &Brain::n_in)
       .def_ro("n_hidden", &Brain::n_hidden)
       .def_ro("n_out", &Brain::n_out)
+      .def_ro("layout", &Brain::layout)
       .def("forward",
            [](const Brain& b, CArray in) {
              if (in.size() != static_cast<size_t>(b.n_in)) throw nb::value_error("bad input size");
@@ -318,7 +325,7 @@ NB_MODULE(_core, m) {
              self->target_min = target_min;
              self->finalize();
            },
-           "points"_a, "lookahead"_a = 3, "target_time"_a = 1.0, "target_min"_a = 5.0)
+           "points"_a, "lookahead"_a, "target_time"_a, "target_min"_a)
       .def_prop_ro("length", &Path::length)
       .def("at", [](const Path& p, double s) { Vec3 v = p.at(s); return nb::make_tuple(v[0], v[1], v[2]); })
       .def("closest_point",
@@ -339,7 +346,7 @@ NB_MODULE(_core, m) {
 
   m.def("run_batch", &py_run_batch, "creatures"_a, "settings"_a, "threads"_a = 1,
         "brains"_a = std::vector<const Brain*>(), "paths"_a = std::vector<const Path*>(),
-        "Fly every creature (with its brain and path, if given); one result dict each, in order.");
+        "Fly every creature (with its brain and path, if given); one Result each, in order.");
   m.def("bare_steps",
         [](const PyCreature& c, const EpisodeSettings& s, int n) {
           nb::gil_scoped_release release;

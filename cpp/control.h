@@ -42,14 +42,40 @@ namespace patagia {
 // Bipolar sigmoid, range (-1, 1): the network's activation.
 inline double bipolar_sigmoid(double x) { return 2.0 / (1.0 + std::exp(-x)) - 1.0; }
 
+// Where each block of the stage-2 network's inputs and outputs sits. The
+// layout is defined once, by Python's brain.Layout: the weight vector and the
+// brain files are Python's (its model layer is plain data, with no MuJoCo and
+// no _core), so Python owns the sizes and hands the loop these offsets; the
+// loop computes none of them.
+struct NetLayout {
+  int n_wing = 0;       // wing DOFs the network drives (the creature's actuators)
+  int in_target = 0;    // 3: target point relative to the fuselage, body axes
+  int in_velocity = 0;  // 3: fuselage velocity, body axes
+  int in_gyro = 0;      // 3: angular velocity, or the down direction, body axes
+  int in_previous = 0;  // n_previous: the last step's outputs 0 .. n_previous - 1
+  int n_previous = 0;
+  int in_bias = 0;      // 1: constant 1
+  int out_wing = 0;     // 2 n_wing: scaling s and phase p per wing DOF
+  int out_tail = 0;     // 3: tail bend, twist, spread
+  int out_cycle = 0;    // 1: cycle duration D
+
+  // every block lies inside n_in inputs and n_out outputs
+  bool fits(int n_in, int n_out) const {
+    auto in = [](int at, int n, int size) { return at >= 0 && n >= 0 && at + n <= size; };
+    return n_wing >= 0 && in(in_target, 3, n_in) && in(in_velocity, 3, n_in) &&
+           in(in_gyro, 3, n_in) && in(in_previous, n_previous, n_in) &&
+           n_previous <= n_out && in(in_bias, 1, n_in) && in(out_wing, 2 * n_wing, n_out) &&
+           in(out_tail, 3, n_out) && in(out_cycle, 1, n_out);
+  }
+};
+
 // Feed-forward network of stage 2 (DESIGN.md §2.6): one hidden layer, bias
-// as the last input, no output bias. Inputs: target (3) and velocity (3) in
-// body axes, gyro (3), previous outputs except D, bias. Outputs: per wing DOF
-// (scaling s, phase p), then tail bend, twist, spread, then cycle duration D.
+// as an input, no output bias; what its inputs and outputs mean is `layout`.
 struct Brain {
   int n_in = 0, n_hidden = 0, n_out = 0;
   std::vector<double> w1;  // (n_hidden, n_in), row-major
   std::vector<double> w2;  // (n_out, n_hidden), row-major
+  NetLayout layout;
 
   void forward(const double* in, double* hidden, double* out) const {
     for (int h = 0; h < n_hidden; ++h) {

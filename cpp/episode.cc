@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <limits>
+#include <memory>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
@@ -50,15 +52,6 @@ double max_body_speed(const mjModel* m, const mjData* d) {
   return fastest;
 }
 
-void record_row(const mjModel* m, const mjData* d, const std::vector<double>& targets,
-                Recording* rec) {
-  rec->time.push_back(d->time);
-  rec->qpos.insert(rec->qpos.end(), d->qpos, d->qpos + m->nq);
-  rec->qvel.insert(rec->qvel.end(), d->qvel, d->qvel + m->nv);
-  rec->target.insert(rec->target.end(), targets.begin(), targets.end());
-  rec->energy.push_back(d->energy[0] + d->energy[1]);
-}
-
 }  // namespace
 
 ErrorGuard::ErrorGuard() {
@@ -80,14 +73,44 @@ ErrorGuard::~ErrorGuard() {
   }
 }
 
-namespace {
+Creature make_creature(const mjModel* model, const CreatureSpec& spec) {
+  Creature c;
+  c.model = model;
+  c.fuselage = {spec.fuselage_body, spec.fuselage_radius, spec.fuselage_length};
+  c.tail.radius = spec.tail_radius;
+  c.tail.vertex = spec.tail_vertex;
+  c.tail_pose = {spec.tail_bend, spec.tail_twist, spec.tail_spread};
+  const size_t nf = spec.film_body.size();
+  if (spec.film_vertices.size() != nf * 9)
+    throw std::invalid_argument("film_vertices must be (F, 3, 3) for F film_body entries");
+  for (size_t f = 0; f < nf; ++f) {
+    const double* v = spec.film_vertices.data() + 9 * f;
+    subdivide_triangle(spec.film_body[f], {v[0], v[1], v[2]}, {v[3], v[4], v[5]},
+                       {v[6], v[7], v[8]}, spec.film_subdivisions, &c.films);
+  }
+  const size_t na = spec.act_qposadr.size();
+  if (spec.act_dofadr.size() != na || spec.act_amplitude.size() != na ||
+      spec.act_kp.size() != na || spec.act_kv.size() != na || spec.act_tau_max.size() != na)
+    throw std::invalid_argument("actuator arrays must all have one entry per actuator");
+  const size_t np = na ? spec.act_points.size() / na : 0;
+  if (spec.act_points.size() != na * np) throw std::invalid_argument("act_points must be (A, Nc)");
+  for (size_t j = 0; j < na; ++j) {
+    Actuator a;
+    a.qposadr = spec.act_qposadr[j];
+    a.dofadr = spec.act_dofadr[j];
+    a.amplitude = spec.act_amplitude[j];
+    a.kp = spec.act_kp[j];
+    a.kv = spec.act_kv[j];
+    a.tau_max = spec.act_tau_max[j];
+    a.points.assign(spec.act_points.begin() + j * np, spec.act_points.begin() + (j + 1) * np);
+    c.actuators.push_back(std::move(a));
+  }
+  c.cycle = spec.cycle;
+  c.mass = spec.mass;
+  return c;
+}
 
-// State of the stage-2 brain during one episode.
-struct BrainState {
-  std::vector<double> in, hidden, out;      // network buffers
-  std::vector<double> held;                 // s, p per actuator, sampled per cycle
-  double cycle = 0.0;                       // D held for the current cycle
-};
+namespace {
 
 // Body-frame vector from a world vector, with the fuselage's xmat.
 void to_body(const double* mat, const double* world, double* local) {
@@ -95,250 +118,352 @@ void to_body(const double* mat, const double* world, double* local) {
     local[i] = mat[i] * world[0] + mat[3 + i] * world[1] + mat[6 + i] * world[2];
 }
 
+// The start state: at `altitude`, pushed forward at `speed` and rolling at
+// `roll_rate` (free joint: angular velocity in the body frame).
+void set_start_state(const mjModel* m, mjData* d, const EpisodeSettings& s) {
+  mj_resetData(m, d);
+  d->qpos[2] = s.altitude;
+  d->qvel[0] = s.speed;
+  d->qvel[3] = s.roll_rate;
+}
+
+// One episode, step by step: run() is the loop, each named step below one
+// part of it. Every sum keeps the order of operations of the loop as it was
+// one function, so a flight is the same bit for bit.
+class Flight {
+ public:
+  Flight(const Job& job, const EpisodeSettings& s, std::vector<double>* inputs)
+      : c_(*job.creature), brain_(job.path ? job.brain : nullptr), path_(job.path),
+        s_(s), m_(c_.model), inputs_(inputs) {}
+
+  Result run() {
+    data_.reset(mj_makeData(m_));
+    if (!data_) throw MujocoError("mj_makeData failed (model too large for its arena)");
+    d_ = data_.get();
+    check();
+    start();
+    while (step_ < s_.steps && end_ == EndReason::kTimeout) {
+      if (brain_) think();
+      if (!fly_substeps() || !measure()) break;  // a blow-up ends the flight
+      ++step_;
+      score();
+      if (s_.record) record();
+      end_ = early_end();
+    }
+    return finish();
+  }
+
+ private:
+  // The creature, brain and settings fit together.
+  void check() {
+    if (std::fabs(m_->opt.timestep * s_.substeps - s_.control_dt) > 1e-9 * s_.control_dt)
+      throw std::invalid_argument("model timestep * substeps must equal control_dt");
+    nu_ = static_cast<int>(c_.actuators.size());
+    n_points_ = nu_ ? static_cast<int>(c_.actuators[0].points.size()) : 0;
+    for (const Actuator& a : c_.actuators)
+      if (static_cast<int>(a.points.size()) != n_points_ || n_points_ < 1)
+        throw std::invalid_argument("every controller needs the same number (>= 1) of points");
+    if (!(c_.cycle > 0.0)) throw std::invalid_argument("cycle duration must be positive");
+    if (brain_ && (brain_->layout.n_wing != nu_ ||
+                   !brain_->layout.fits(brain_->n_in, brain_->n_out)))
+      throw std::invalid_argument("brain layout does not match the creature");
+  }
+
+  // Start state, the first target point, recording row 0.
+  void start() {
+    set_start_state(m_, d_, s_);
+    mj_forward(m_, d_);
+    targets_.assign(nu_, 0.0);
+    tail_pose_ = c_.tail_pose;
+    held_.assign(2 * nu_, 0.0);
+    cycle_ = c_.cycle;
+    if (brain_) {
+      in_.assign(brain_->n_in, 0.0);
+      hidden_.assign(brain_->n_hidden, 0.0);
+      out_.assign(brain_->n_out, 0.0);
+    }
+    b_ = c_.fuselage.body;
+    speed_now_ = s_.speed;
+    if (path_) {
+      closest_ = closest_point(*path_, d_->xipos + 3 * b_, 0);
+      target_ = target_point(*path_, closest_, speed_now_);
+    }
+    if (s_.record) {
+      Recording& rec = result_.recording;
+      rec.nq = m_->nq, rec.nv = m_->nv, rec.nu = nu_, rec.n_out = brain_ ? brain_->n_out : 0;
+      record();
+    }
+    z0_ = d_->qpos[2];
+    for (int i = 0; i < 3; ++i) pos_[i] = d_->qpos[i];
+    point_velocity(m_, d_, b_, d_->xipos + 3 * b_, v_prev_);
+  }
+
+  // Network inputs from the state at the start of this control step.
+  void network_inputs() {
+    const NetLayout& L = brain_->layout;
+    const double* mat = d_->xmat + 9 * b_;
+    const double* x = d_->xipos + 3 * b_;
+    const double rel[3] = {target_[0] - x[0], target_[1] - x[1], target_[2] - x[2]};
+    double* in = in_.data();
+    to_body(mat, rel, in + L.in_target);
+    to_body(mat, v_prev_, in + L.in_velocity);
+    if (s_.gyro_gravity) {
+      const double down[3] = {0.0, 0.0, -1.0};
+      to_body(mat, down, in + L.in_gyro);
+    } else {
+      to_body(mat, d_->cvel + 6 * b_, in + L.in_gyro);
+    }
+    for (int i = 0; i < 3; ++i) {
+      in[L.in_target + i] *= s_.position_scale;
+      in[L.in_velocity + i] *= s_.velocity_scale;
+      in[L.in_gyro + i] *= s_.gyro_scale;
+    }
+    for (int i = 0; i < L.n_previous; ++i) in[L.in_previous + i] = out_[i];
+    in[L.in_bias] = 1.0;
+  }
+
+  // The network's step: its outputs, and the tail pose, which acts every
+  // control step (wing scaling, phase and D wait for the next cycle).
+  void think() {
+    network_inputs();
+    brain_->forward(in_.data(), hidden_.data(), out_.data());
+    const double* o = out_.data() + brain_->layout.out_tail;
+    tail_pose_.bend = std::clamp(c_.tail_pose.bend + o[0] * s_.tail_bend_max, s_.tail_bend_min,
+                                 s_.tail_bend_max);
+    tail_pose_.twist = o[1] * s_.tail_twist_max;
+    tail_pose_.spread = std::clamp(
+        c_.tail_pose.spread + o[2] * 0.5 * (s_.tail_spread_max - s_.tail_spread_min),
+        s_.tail_spread_min, s_.tail_spread_max);
+  }
+
+  // A controller cycle starts: hold the network's latest scaling, phase and
+  // duration for it (stage 1: s = p = 0 and the genome's D throughout).
+  void sample_cycle() {
+    if (!brain_) return;
+    const NetLayout& L = brain_->layout;
+    for (int i = 0; i < 2 * nu_; ++i) held_[i] = out_[L.out_wing + i];
+    cycle_ = std::clamp(c_.cycle + out_[L.out_cycle] * 0.5 * (s_.cycle_max - s_.cycle_min),
+                        s_.cycle_min, s_.cycle_max);
+  }
+
+  // Joint targets of the periodic controllers (eq. 1, phase-warped in stage 2)
+  // and the servo controls, with the torque limit inside the control law.
+  void servo_controls() {
+    const double tau_cycle = time_ - cycle_start_;
+    // every controller shares the cycle and the number of control points:
+    // find the cycle point once, per servo only where a phase warps time
+    const CyclePoint shared = cycle_point(n_points_, cycle_, tau_cycle);
+    double power = power_sum_;
+    for (int j = 0; j < nu_; ++j) {
+      const Actuator& a = c_.actuators[j];
+      const double q = d_->qpos[a.qposadr], qd = d_->qvel[a.dofadr];
+      const double scale = held_[2 * j], phase = held_[2 * j + 1];
+      const CyclePoint at = phase == 0.0 ? shared
+          : cycle_point(n_points_, cycle_, time_warp(tau_cycle, phase, cycle_));
+      const double u = controller_at(a.points.data(), n_points_, at);
+      targets_[j] = (1.0 + scale) * a.amplitude * u;
+      // move the target so the PD law of the position servo yields exactly
+      // the clipped torque
+      const double tau = std::clamp(a.kp * (targets_[j] - q) - a.kv * qd, -a.tau_max, a.tau_max);
+      d_->ctrl[j] = q + (tau + a.kv * qd) / a.kp;
+      power += std::max(0.0, tau * qd);
+    }
+    power_sum_ = power;
+  }
+
+  // The physics substeps of one control step: controllers, servos, aero,
+  // mj_step2. False when the state diverged (a blow-up).
+  bool fly_substeps() {
+    for (int k = 0; k < s_.substeps; ++k) {
+      // a controller cycle starts (the first at t = 0): sample scaling, phase
+      // and duration from the network's latest outputs and hold them
+      if (step_ == 0 && k == 0) sample_cycle();
+      while (time_ >= cycle_start_ + cycle_) {
+        cycle_start_ += cycle_;
+        sample_cycle();
+      }
+      if (!step1_done_) mj_step1(m_, d_);
+      step1_done_ = false;
+      servo_controls();
+      if (s_.aero.enabled) {
+        apply_aero(m_, d_, s_.aero, c_.films, c_.tail, tail_pose_, c_.fuselage, &aero_scratch_);
+      }
+      if (inputs_) {  // the benchmark replays these through bare mj_step
+        inputs_->insert(inputs_->end(), d_->ctrl, d_->ctrl + m_->nu);
+        inputs_->insert(inputs_->end(), d_->xfrc_applied, d_->xfrc_applied + 6 * m_->nbody);
+      }
+      mj_step2(m_, d_);
+      time_ = (static_cast<double>(step_) * s_.substeps + k + 1) * m_->opt.timestep;
+      ++substeps_done_;
+      if (diverged(d_)) {
+        end_ = EndReason::kBlowup;
+        return false;
+      }
+    }
+    return true;
+  }
+
+  // Positions and velocities of the new state, for the checks and fitness:
+  // the next substep's mj_step1, done now (it depends on neither ctrl nor
+  // xfrc_applied, so the flight is the same bit for bit). False on a blow-up.
+  bool measure() {
+    mj_step1(m_, d_);
+    step1_done_ = true;
+    if (diverged(d_) ||  // mj_step1 checks positions and velocities
+        max_body_speed(m_, d_) > s_.blowup_speed) {
+      end_ = EndReason::kBlowup;
+      return false;
+    }
+    return true;
+  }
+
+  // The fitness terms of this control step: eq. 11, and on a path eq. 12,
+  // the distances, completion and the heading check.
+  void score() {
+    const double* x = d_->xipos + 3 * b_;
+    for (int i = 0; i < 3; ++i) pos_[i] = d_->qpos[i];
+    double v[3];
+    point_velocity(m_, d_, b_, x, v);
+    const double* w = d_->cvel + 6 * b_;
+    const double wn = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    integral_ += (s_.kb * v[0] - s_.kc * wn) * s_.control_dt;  // eq. 11, d_f = +x
+    speed_now_ = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    speed_sum_ += speed_now_;
+    if (path_) follow_path(x, v);
+    for (int i = 0; i < 3; ++i) v_prev_[i] = v[i];
+  }
+
+  void follow_path(const double* x, const double* v) {
+    closest_ = closest_point(*path_, x, closest_.segment);
+    target_ = target_point(*path_, closest_, speed_now_);
+    const Vec3 dir = path_->direction(closest_.segment);
+    const double vt = v[0] * dir[0] + v[1] * dir[1] + v[2] * dir[2];
+    double to_t[3] = {target_[0] - x[0], target_[1] - x[1], target_[2] - x[2]};
+    const double tn = std::sqrt(to_t[0] * to_t[0] + to_t[1] * to_t[1] + to_t[2] * to_t[2]);
+    double a_t = 0.0;
+    if (tn > 1e-12) {
+      for (int i = 0; i < 3; ++i) a_t += (v[i] - v_prev_[i]) / s_.control_dt * to_t[i] / tn;
+    }
+    // eq. 12: lower is better
+    path_integral_ += (s_.k1 * closest_.distance - s_.k2 * vt - s_.k3 * a_t) * s_.control_dt;
+    dist_sum_ += closest_.distance;
+    dist_max_ = std::max(dist_max_, closest_.distance);
+    // a path point is reached when passed close by, not when merely the
+    // nearest to a creature flying elsewhere
+    if (closest_.distance <= s_.reach_distance) reached_ = std::max(reached_, closest_.arc);
+    const double* mat = d_->xmat + 9 * b_;
+    const double heading = mat[0] * dir[0] + mat[3] * dir[1] + mat[6] * dir[2];
+    if (time_ <= s_.check_time + 1e-12 && heading <= 0.0) heading_failure_ = true;
+  }
+
+  // One row of the recording: the state, and what acted on it.
+  void record() {
+    Recording& rec = result_.recording;
+    rec.time.push_back(d_->time);
+    rec.qpos.insert(rec.qpos.end(), d_->qpos, d_->qpos + m_->nq);
+    rec.qvel.insert(rec.qvel.end(), d_->qvel, d_->qvel + m_->nv);
+    rec.target.insert(rec.target.end(), targets_.begin(), targets_.end());
+    rec.energy.push_back(d_->energy[0] + d_->energy[1]);
+    rec.tail_pose.insert(rec.tail_pose.end(),
+                         {tail_pose_.bend, tail_pose_.twist, tail_pose_.spread});
+    if (path_) rec.path_target.insert(rec.path_target.end(), target_.begin(), target_.end());
+    if (brain_) rec.outputs.insert(rec.outputs.end(), out_.begin(), out_.end());
+  }
+
+  // Early ends after a control step: ground, path done, heading failure
+  // (when it aborts), the interim cull of stage 1.
+  EndReason early_end() const {
+    if (d_->xipos[3 * b_ + 2] <= 0.0) return EndReason::kGround;
+    if (path_ && s_.end_at_path_end && path_->length() > 0.0 &&
+        closest_.arc >= path_->length())
+      return EndReason::kPathEnd;  // the closest point is the path's end: it is done
+    if (heading_failure_ && s_.abort_on_heading_failure) return EndReason::kCulled;
+    if (!path_ && step_ == s_.cull_step && s_.ka * time_ + integral_ < s_.cull_threshold)
+      return EndReason::kCulled;
+    return EndReason::kTimeout;
+  }
+
+  // eq. 11, the means, and on a path eq. 12-13 and its group.
+  Result finish() {
+    Result& r = result_;
+    r.steps = step_;
+    r.end_reason = end_;
+    r.time_aloft = time_;
+    // eq. 11; a blow-up keeps only its time aloft (no credit for exploding speed)
+    r.fitness = s_.ka * time_ + (end_ == EndReason::kBlowup ? 0.0 : integral_);
+    r.distance_forward = pos_[0];
+    for (int i = 0; i < 3; ++i) r.final_position[i] = pos_[i];
+    r.mean_speed = speed_sum_ / std::max(1, step_);
+    const double t_sound = step_ * s_.control_dt;
+    r.mean_sink_rate = t_sound > 0.0 ? (pos_[2] - z0_) / t_sound : 0.0;
+    r.mean_power_per_kg = substeps_done_ > 0 ? power_sum_ / substeps_done_ / c_.mass : 0.0;
+    if (!std::isfinite(r.mean_power_per_kg)) r.mean_power_per_kg = 0.0;
+    if (path_) {
+      r.heading_failure = heading_failure_;
+      r.mean_path_distance = dist_sum_ / std::max(1, step_);
+      r.max_path_distance = dist_max_;
+      r.completion = path_->length() > 0.0 ? reached_ / path_->length() : 1.0;
+      const double mean = t_sound > 0.0 ? path_integral_ / t_sound : 0.0;
+      if (end_ == EndReason::kBlowup) {  // eq. 13
+        r.group = Group::kBlowup;
+        r.path_fitness = s_.penalty_blowup + mean;
+      } else if (heading_failure_ || end_ == EndReason::kGround) {
+        r.group = Group::kHeadingFailure;
+        r.path_fitness = s_.penalty_heading + mean;
+      } else {
+        r.group = Group::kSurvivor;
+        r.path_fitness = path_integral_;
+      }
+    }
+    return std::move(result_);
+  }
+
+  // what flies
+  const Creature& c_;
+  const Brain* brain_;
+  const Path* path_;
+  const EpisodeSettings& s_;
+  const mjModel* m_;
+  std::vector<double>* inputs_;  // the benchmark's log of every substep's inputs, or null
+  std::unique_ptr<mjData, DataDeleter> data_;
+  mjData* d_ = nullptr;
+  int nu_ = 0, n_points_ = 0, b_ = 0;  // actuators, control points, fuselage body
+  Result result_;
+  // controllers, servos, aero
+  std::vector<double> targets_;
+  AeroScratch aero_scratch_;
+  TailPose tail_pose_;
+  std::vector<double> in_, hidden_, out_;  // network buffers
+  std::vector<double> held_;               // s, p per actuator, sampled per cycle
+  double cycle_ = 0.0;                     // D held for the current cycle
+  // the clock
+  double time_ = 0.0;         // our own clock: MuJoCo resets d->time on divergence
+  double cycle_start_ = 0.0;  // start of the current controller cycle
+  int step_ = 0;
+  long substeps_done_ = 0;
+  bool step1_done_ = false;   // mj_step1 already run on the current state
+  EndReason end_ = EndReason::kTimeout;
+  // fitness
+  double z0_ = 0.0;
+  double pos_[3] = {0.0, 0.0, 0.0};  // last sound body position
+  double v_prev_[3] = {0.0, 0.0, 0.0};
+  double integral_ = 0.0;       // eq. 11 integral term
+  double speed_now_ = 0.0, speed_sum_ = 0.0;
+  double power_sum_ = 0.0;      // sum over substeps of positive servo power
+  // path
+  ClosestPoint closest_;
+  Vec3 target_{0.0, 0.0, 0.0};
+  double path_integral_ = 0.0;  // eq. 12 integral
+  double dist_sum_ = 0.0, dist_max_ = 0.0, reached_ = 0.0;
+  bool heading_failure_ = false;
+};
+
 }  // namespace
 
 Result run_episode(const Job& job, const EpisodeSettings& s) { return run_episode(job, s, nullptr); }
 
 Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>* inputs) {
-  const Creature& c = *job.creature;
-  const Brain* brain = job.path ? job.brain : nullptr;
-  const Path* path = job.path;
-  const mjModel* m = c.model;
-  Result result;
-  std::unique_ptr<mjData, DataDeleter> data(mj_makeData(m));
-  if (!data) throw MujocoError("mj_makeData failed (model too large for its arena)");
-  mjData* d = data.get();
-  if (std::fabs(m->opt.timestep * s.substeps - s.control_dt) > 1e-9 * s.control_dt)
-    throw std::invalid_argument("model timestep * substeps must equal control_dt");
-  const int nu = static_cast<int>(c.actuators.size());
-  const int n_points = nu ? static_cast<int>(c.actuators[0].points.size()) : 0;
-  for (const Actuator& a : c.actuators)
-    if (static_cast<int>(a.points.size()) != n_points || n_points < 1)
-      throw std::invalid_argument("every controller needs the same number (>= 1) of points");
-  if (!(c.cycle > 0.0)) throw std::invalid_argument("cycle duration must be positive");
-  if (brain && (brain->n_out != 2 * nu + 4 || brain->n_in != 2 * nu + 13))
-    throw std::invalid_argument("brain layout does not match the creature");
-  mj_resetData(m, d);
-  d->qpos[2] = s.altitude;
-  d->qvel[0] = s.speed;
-  d->qvel[3] = s.roll_rate;  // free joint: angular velocity in the body frame
-  mj_forward(m, d);
-  std::vector<double> targets(nu, 0.0);
-  AeroScratch aero_scratch;
-  TailPose tail_pose = c.tail_pose;
-  BrainState bs;
-  bs.held.assign(2 * nu, 0.0);
-  bs.cycle = c.cycle;
-  if (brain) {
-    bs.in.assign(brain->n_in, 0.0);
-    bs.hidden.assign(brain->n_hidden, 0.0);
-    bs.out.assign(brain->n_out, 0.0);
-  }
-  const int b = c.fuselage.body;
-  Recording& rec = result.recording;
-  ClosestPoint closest;
-  Vec3 target{0.0, 0.0, 0.0};
-  double speed_now = s.speed;
-  auto record = [&]() {
-    record_row(m, d, targets, &rec);
-    rec.tail_pose.insert(rec.tail_pose.end(), {tail_pose.bend, tail_pose.twist, tail_pose.spread});
-    if (path) rec.path_target.insert(rec.path_target.end(), target.begin(), target.end());
-    if (brain) rec.outputs.insert(rec.outputs.end(), bs.out.begin(), bs.out.end());
-  };
-  if (path) {
-    closest = closest_point(*path, d->xipos + 3 * b, 0);
-    target = target_point(*path, closest, speed_now);
-  }
-  if (s.record) {
-    rec.nq = m->nq, rec.nv = m->nv, rec.nu = nu, rec.n_out = brain ? brain->n_out : 0;
-    record();
-  }
-  const double z0 = d->qpos[2];
-  double pos[3] = {d->qpos[0], d->qpos[1], d->qpos[2]};  // last sound body position
-  double v_prev[3];
-  point_velocity(m, d, b, d->xipos + 3 * b, v_prev);
-  double time = 0.0;         // our own clock: MuJoCo resets d->time on divergence
-  double cycle_start = 0.0;  // start of the current controller cycle
-  double integral = 0.0;     // eq. 11 integral term
-  double path_integral = 0.0;  // eq. 12 integral
-  double dist_sum = 0.0, dist_max = 0.0, reached = 0.0;
-  double speed_sum = 0.0;
-  double power_sum = 0.0;    // sum over substeps of positive servo power
-  long substeps_done = 0;
-  EndReason end = EndReason::kTimeout;
-  bool heading_failure = false;
-  int step = 0;
-  bool step1_done = false;  // mj_step1 already run on the current state
-  auto sample_cycle = [&]() {
-    if (!brain) return;  // stage 1: s = p = 0 and the genome's D throughout
-    for (int i = 0; i < 2 * nu; ++i) bs.held[i] = bs.out[i];
-    bs.cycle = std::clamp(c.cycle + bs.out[2 * nu + 3] * 0.5 * (s.cycle_max - s.cycle_min),
-                          s.cycle_min, s.cycle_max);
-  };
-  while (step < s.steps && end == EndReason::kTimeout) {
-    if (brain) {
-      // network inputs from the state at the start of this control step
-      const double* mat = d->xmat + 9 * b;
-      const double* x = d->xipos + 3 * b;
-      const double rel[3] = {target[0] - x[0], target[1] - x[1], target[2] - x[2]};
-      double* in = bs.in.data();
-      to_body(mat, rel, in);
-      to_body(mat, v_prev, in + 3);
-      if (s.gyro_gravity) {
-        const double down[3] = {0.0, 0.0, -1.0};
-        to_body(mat, down, in + 6);
-      } else {
-        to_body(mat, d->cvel + 6 * b, in + 6);
-      }
-      for (int i = 0; i < 3; ++i) {
-        in[i] *= s.position_scale;
-        in[3 + i] *= s.velocity_scale;
-        in[6 + i] *= s.gyro_scale;
-      }
-      for (int i = 0; i < brain->n_out - 1; ++i) in[9 + i] = bs.out[i];  // previous outputs
-      in[brain->n_in - 1] = 1.0;                                          // bias
-      brain->forward(in, bs.hidden.data(), bs.out.data());
-      const double* o = bs.out.data() + 2 * nu;
-      // tail outputs act every control step
-      tail_pose.bend = std::clamp(c.tail_pose.bend + o[0] * s.tail_bend_max, s.tail_bend_min,
-                                  s.tail_bend_max);
-      tail_pose.twist = o[1] * s.tail_twist_max;
-      tail_pose.spread = std::clamp(
-          c.tail_pose.spread + o[2] * 0.5 * (s.tail_spread_max - s.tail_spread_min),
-          s.tail_spread_min, s.tail_spread_max);
-    }
-    for (int k = 0; k < s.substeps; ++k) {
-      // a controller cycle starts (the first at t = 0): sample scaling, phase
-      // and duration from the network's latest outputs and hold them
-      if (step == 0 && k == 0) sample_cycle();
-      while (time >= cycle_start + bs.cycle) {
-        cycle_start += bs.cycle;
-        sample_cycle();
-      }
-      if (!step1_done) mj_step1(m, d);
-      step1_done = false;
-      const double tau_cycle = time - cycle_start;
-      // every controller shares the cycle and the number of control points:
-      // find the cycle point once, per servo only where a phase warps time
-      const CyclePoint shared = cycle_point(n_points, bs.cycle, tau_cycle);
-      for (int j = 0; j < nu; ++j) {
-        const Actuator& a = c.actuators[j];
-        const double q = d->qpos[a.qposadr], qd = d->qvel[a.dofadr];
-        const double scale = bs.held[2 * j], phase = bs.held[2 * j + 1];
-        const CyclePoint at = phase == 0.0 ? shared
-            : cycle_point(n_points, bs.cycle, time_warp(tau_cycle, phase, bs.cycle));
-        const double u = controller_at(a.points.data(), n_points, at);
-        targets[j] = (1.0 + scale) * a.amplitude * u;
-        // torque limit inside the control law: move the target so the PD law
-        // of the position servo yields exactly the clipped torque
-        const double tau = std::clamp(a.kp * (targets[j] - q) - a.kv * qd, -a.tau_max, a.tau_max);
-        d->ctrl[j] = q + (tau + a.kv * qd) / a.kp;
-        power_sum += std::max(0.0, tau * qd);
-      }
-      if (s.aero.enabled) {
-        apply_aero(m, d, s.aero, c.films, c.tail, tail_pose, c.fuselage, &aero_scratch);
-      }
-      if (inputs) {  // the benchmark replays these through bare mj_step
-        inputs->insert(inputs->end(), d->ctrl, d->ctrl + m->nu);
-        inputs->insert(inputs->end(), d->xfrc_applied, d->xfrc_applied + 6 * m->nbody);
-      }
-      mj_step2(m, d);
-      time = (static_cast<double>(step) * s.substeps + k + 1) * m->opt.timestep;
-      ++substeps_done;
-      if (diverged(d)) {
-        end = EndReason::kBlowup;
-        break;
-      }
-    }
-    if (end == EndReason::kBlowup) break;
-    // positions and velocities of the new state, for the checks and fitness:
-    // the next substep's mj_step1, done now (it depends on neither ctrl nor
-    // xfrc_applied, so the flight is the same bit for bit)
-    mj_step1(m, d);
-    step1_done = true;
-    if (diverged(d)) {  // mj_step1 checks positions and velocities
-      end = EndReason::kBlowup;
-      break;
-    }
-    if (max_body_speed(m, d) > s.blowup_speed) {
-      end = EndReason::kBlowup;
-      break;
-    }
-    ++step;
-    const double* x = d->xipos + 3 * b;
-    for (int i = 0; i < 3; ++i) pos[i] = d->qpos[i];
-    double v[3];
-    point_velocity(m, d, b, x, v);
-    const double* w = d->cvel + 6 * b;
-    const double wn = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-    integral += (s.kb * v[0] - s.kc * wn) * s.control_dt;  // eq. 11, d_f = +x
-    speed_now = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-    speed_sum += speed_now;
-    if (path) {
-      closest = closest_point(*path, x, closest.segment);
-      target = target_point(*path, closest, speed_now);
-      const Vec3 dir = path->direction(closest.segment);
-      const double vt = v[0] * dir[0] + v[1] * dir[1] + v[2] * dir[2];
-      double to_t[3] = {target[0] - x[0], target[1] - x[1], target[2] - x[2]};
-      const double tn = std::sqrt(to_t[0] * to_t[0] + to_t[1] * to_t[1] + to_t[2] * to_t[2]);
-      double a_t = 0.0;
-      if (tn > 1e-12) {
-        for (int i = 0; i < 3; ++i) a_t += (v[i] - v_prev[i]) / s.control_dt * to_t[i] / tn;
-      }
-      // eq. 12: lower is better
-      path_integral += (s.k1 * closest.distance - s.k2 * vt - s.k3 * a_t) * s.control_dt;
-      dist_sum += closest.distance;
-      dist_max = std::max(dist_max, closest.distance);
-      // a path point is reached when passed close by, not when merely the
-      // nearest to a creature flying elsewhere
-      if (closest.distance <= s.reach_distance) reached = std::max(reached, closest.arc);
-      const double* mat = d->xmat + 9 * b;
-      const double heading = mat[0] * dir[0] + mat[3] * dir[1] + mat[6] * dir[2];
-      if (time <= s.check_time + 1e-12 && heading <= 0.0) heading_failure = true;
-    }
-    for (int i = 0; i < 3; ++i) v_prev[i] = v[i];
-    if (s.record) record();
-    if (x[2] <= 0.0) {
-      end = EndReason::kGround;
-    } else if (path && s.end_at_path_end && path->length() > 0.0 &&
-               closest.arc >= path->length()) {
-      end = EndReason::kPathEnd;  // the closest point is the path's end: it is done
-    } else if (heading_failure && s.abort_on_heading_failure) {
-      end = EndReason::kCulled;
-    } else if (!path && step == s.cull_step && s.ka * time + integral < s.cull_threshold) {
-      end = EndReason::kCulled;
-    }
-  }
-  result.steps = step;
-  result.end_reason = end;
-  result.time_aloft = time;
-  // eq. 11; a blow-up keeps only its time aloft (no credit for exploding speed)
-  result.fitness = s.ka * time + (end == EndReason::kBlowup ? 0.0 : integral);
-  result.distance_forward = pos[0];
-  for (int i = 0; i < 3; ++i) result.final_position[i] = pos[i];
-  result.mean_speed = speed_sum / std::max(1, step);
-  const double t_sound = step * s.control_dt;
-  result.mean_sink_rate = t_sound > 0.0 ? (pos[2] - z0) / t_sound : 0.0;
-  result.mean_power_per_kg = substeps_done > 0 ? power_sum / substeps_done / c.mass : 0.0;
-  if (!std::isfinite(result.mean_power_per_kg)) result.mean_power_per_kg = 0.0;
-  if (path) {
-    result.heading_failure = heading_failure;
-    result.mean_path_distance = dist_sum / std::max(1, step);
-    result.max_path_distance = dist_max;
-    result.completion = path->length() > 0.0 ? reached / path->length() : 1.0;
-    const double mean = t_sound > 0.0 ? path_integral / t_sound : 0.0;
-    if (end == EndReason::kBlowup) {  // eq. 13
-      result.group = Group::kBlowup;
-      result.path_fitness = s.penalty_blowup + mean;
-    } else if (heading_failure || end == EndReason::kGround) {
-      result.group = Group::kHeadingFailure;
-      result.path_fitness = s.penalty_heading + mean;
-    } else {
-      result.group = Group::kSurvivor;
-      result.path_fitness = path_integral;
-    }
-  }
-  return result;
+  return Flight(job, s, inputs).run();
 }
 
 double bare_steps(const Creature& c, const EpisodeSettings& s, int n) {
@@ -359,10 +484,7 @@ double bare_steps(const Creature& c, const EpisodeSettings& s, int n) {
   mjData* d = data.get();
   double seconds = 0.0;
   for (int done = 0; done < n;) {
-    mj_resetData(m, d);
-    d->qpos[2] = s.altitude;
-    d->qvel[0] = s.speed;
-    d->qvel[3] = s.roll_rate;
+    set_start_state(m, d, s);
     const int todo = std::min(n - done, logged_steps);
     const auto t0 = std::chrono::steady_clock::now();
     for (int i = 0; i < todo; ++i) {
@@ -375,6 +497,23 @@ double bare_steps(const Creature& c, const EpisodeSettings& s, int n) {
     done += todo;
   }
   return seconds;
+}
+
+std::vector<double> aero_wrench(const Creature& c, const double* qpos, const double* qvel,
+                                const AeroParams& params, const TailPose& pose) {
+  ErrorGuard guard;
+  const mjModel* m = c.model;
+  std::unique_ptr<mjData, DataDeleter> data(mj_makeData(m));
+  if (!data) throw MujocoError("mj_makeData failed");
+  mjData* d = data.get();
+  mju_copy(d->qpos, qpos, m->nq);
+  mju_copy(d->qvel, qvel, m->nv);
+  mj_kinematics(m, d);
+  mj_comPos(m, d);
+  mj_comVel(m, d);
+  AeroScratch scratch;
+  apply_aero(m, d, params, c.films, c.tail, pose, c.fuselage, &scratch);
+  return std::vector<double>(d->xfrc_applied, d->xfrc_applied + 6 * m->nbody);
 }
 
 std::vector<Result> run_batch(const std::vector<Job>& jobs, const EpisodeSettings& settings,

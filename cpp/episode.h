@@ -34,42 +34,68 @@ struct Creature {
   TailPose tail_pose;            // neutral pose (held in stage 1)
   std::vector<Patch> films;      // film patches, each in its child's frame
   std::vector<Actuator> actuators;
-  double cycle = 0.4;            // controller cycle duration D, s
-  double mass = 1.0;             // total mass, kg
+  double cycle = 0.0;            // controller cycle duration D, s
+  double mass = 0.0;             // total mass, kg
 };
 
-// kPathEnd: a stage-2 flight passed its path's last point (end_at_path_end)
+// What development (Python) hands the core to build a Creature, field by
+// field: flat arrays with one entry per film triangle or per actuator.
+struct CreatureSpec {
+  int fuselage_body = 0;
+  double fuselage_radius = 0.0, fuselage_length = 0.0;
+  double tail_radius = 0.0;              // 0: no tail
+  Vec3 tail_vertex{};                    // fan vertex, fuselage frame
+  double tail_bend = 0.0, tail_twist = 0.0, tail_spread = 0.0;  // neutral pose
+  std::vector<double> film_vertices;     // (F, 3, 3): each triangle's vertices, child frame
+  std::vector<int> film_body;            // (F,): the child body of each triangle
+  int film_subdivisions = 0;             // each triangle is cut into n * n patches
+  std::vector<int> act_qposadr, act_dofadr;  // (A,) per actuator
+  std::vector<double> act_amplitude, act_kp, act_kv, act_tau_max;  // (A,)
+  std::vector<double> act_points;        // (A, Nc) control points, row-major
+  double cycle = 0.0;                    // D, s
+  double mass = 0.0;                     // kg
+};
+
+// The creature of `spec` on `model` (throws std::invalid_argument when the
+// arrays do not fit together).
+Creature make_creature(const mjModel* model, const CreatureSpec& spec);
+
+// kPathEnd: a stage-2 flight passed its path's last point (end_at_path_end).
+// Their names ("timeout", ...) are bound once, in bindings.cc.
 enum class EndReason { kTimeout = 0, kGround = 1, kBlowup = 2, kCulled = 3, kPathEnd = 4 };
 
+// No defaults here: Table 1 and the rest live in config.py, and Python
+// (episode_settings) sets every field; NaN, 0 or false until then.
 struct EpisodeSettings {
-  double control_dt = 0.05;  // control and fitness step, s (the paper's step)
-  int substeps = 10;         // physics substeps per control step
-  int steps = 500;           // control steps per episode
-  double ka = 20.0, kb = 1.0, kc = 2.0;  // eq. 11 weights (Table 1)
-  double altitude = 1000.0;  // start height, m
-  double speed = 50.0;       // initial forward push, m/s
-  double roll_rate = 0.0;    // initial roll rate about the forward axis, rad/s
-  double blowup_speed = 1000.0;  // any body faster than this: blow-up
-  int cull_step = -1;        // control step of the interim cull; <0 disables
-  double cull_threshold = -std::numeric_limits<double>::infinity();
+  static constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
+  double control_dt = kUnset;  // control and fitness step, s (the paper's step)
+  int substeps = 0;            // physics substeps per control step
+  int steps = 0;               // control steps per episode
+  double ka = kUnset, kb = kUnset, kc = kUnset;  // eq. 11 weights
+  double altitude = kUnset;    // start height, m
+  double speed = kUnset;       // initial forward push, m/s
+  double roll_rate = kUnset;   // initial roll rate about the forward axis, rad/s
+  double blowup_speed = kUnset;  // any body faster than this: blow-up
+  int cull_step = 0;           // control step of the interim cull; <= 0 disables
+  double cull_threshold = kUnset;
   bool record = false;
   AeroParams aero;
 
   // stage 2 (used when an episode has a brain and a path)
-  double k1 = 1.0, k2 = 3.0, k3 = 2.0;      // eq. 12 weights (Table 1)
-  double penalty_heading = 1e6;              // P (eq. 13)
-  double penalty_blowup = 2e6;               // Q (eq. 13)
-  double check_time = 0.0;                   // heading checked while t <= check_time
-  double reach_distance = 20.0;              // completion counts path points passed this close
+  double k1 = kUnset, k2 = kUnset, k3 = kUnset;  // eq. 12 weights
+  double penalty_heading = kUnset;           // P (eq. 13)
+  double penalty_blowup = kUnset;            // Q (eq. 13)
+  double check_time = kUnset;                // heading checked while t <= check_time
+  double reach_distance = kUnset;            // completion counts path points passed this close
   bool abort_on_heading_failure = false;     // true: end the flight at the failure
-  bool end_at_path_end = true;               // end the flight once the path is done
-  double cycle_min = 0.2, cycle_max = 0.6;   // D output: D0 + o * (max - min) / 2, clipped
-  double tail_bend_min = -0.5235987755982988, tail_bend_max = 0.5235987755982988;
-  double tail_twist_max = 0.5235987755982988;
-  double tail_spread_min = 0.5235987755982988, tail_spread_max = 2.0943951023931953;
-  double position_scale = 0.02;              // network input scale for the target, 1/m
-  double velocity_scale = 0.02;              // ... for the velocity, s/m
-  double gyro_scale = 1.0;                   // ... for the gyro
+  bool end_at_path_end = false;              // true: end the flight once the path is done
+  double cycle_min = kUnset, cycle_max = kUnset;  // D output: D0 + o * (max - min) / 2, clipped
+  double tail_bend_min = kUnset, tail_bend_max = kUnset;
+  double tail_twist_max = kUnset;
+  double tail_spread_min = kUnset, tail_spread_max = kUnset;
+  double position_scale = kUnset;            // network input scale for the target, 1/m
+  double velocity_scale = kUnset;            // ... for the velocity, s/m
+  double gyro_scale = kUnset;                // ... for the gyro
   bool gyro_gravity = false;                 // gyro: false body angular velocity, true
                                              // the gravity direction in body axes
 };
@@ -90,17 +116,18 @@ struct Recording {
   std::vector<double> tail_pose;             // bend, twist, spread in force at each row
 };
 
+// Names bound once, in bindings.cc, like EndReason's.
 enum class Group { kSurvivor = 0, kHeadingFailure = 1, kBlowup = 2 };
 
 struct Result {
   double fitness = 0.0;
   double time_aloft = 0.0;
   EndReason end_reason = EndReason::kTimeout;
-  double distance_forward = 0.0;
-  double mean_speed = 0.0;
+  double distance_forward = 0.0;     // m along the start's forward axis (+x)
+  double mean_speed = 0.0;           // m/s
   double mean_sink_rate = 0.0;       // mean vertical velocity, m/s (negative: descending)
   double mean_power_per_kg = 0.0;    // mean positive servo power / total mass, W/kg
-  double final_position[3] = {0.0, 0.0, 0.0};
+  Vec3 final_position{};
   int steps = 0;
   std::string error;                 // non-empty: a MuJoCo error stopped the flight
   Recording recording;
@@ -126,6 +153,13 @@ std::vector<Result> run_batch(const std::vector<Job>& jobs, const EpisodeSetting
 // and forces of the first n substeps of its real episode (same trajectory,
 // same constraint load), so the loop's own cost is what the ratio shows.
 double bare_steps(const Creature& creature, const EpisodeSettings& settings, int n);
+
+// Aerodynamic force and torque on every body about its centre of mass,
+// (nbody, 6) row-major, at the state (qpos, qvel) of the creature's model
+// with the tail in `pose`.
+std::vector<double> aero_wrench(const Creature& creature, const double* qpos,
+                                const double* qvel, const AeroParams& params,
+                                const TailPose& pose);
 
 // Routes mju_user_error to a C++ exception while alive (restores on exit).
 class ErrorGuard {

@@ -11,9 +11,10 @@ namespace patagia {
 struct Path {
   std::vector<Vec3> points;      // waypoints, world frame, >= 2
   std::vector<double> arc;       // cumulative arc length at each waypoint
-  int lookahead = 3;             // segments searched beyond the current one
-  double target_time = 1.0;      // tau: target lies |v| * tau ahead ...
-  double target_min = 5.0;       // ... but at least this far along the path, m
+  // set from config.py (stage2.lookahead, target_time, target_min)
+  int lookahead = 0;             // segments searched beyond the current one
+  double target_time = 0.0;      // tau: target lies |v| * tau ahead ...
+  double target_min = 0.0;       // ... but at least this far along the path, m
 
   void finalize();               // fills `arc`; call after setting points
   double length() const { return arc.empty() ? 0.0 : arc.back(); }

@@ -181,25 +181,6 @@ _ARENA_SCRIPT = textwrap.dedent("""
         s.theta_controller = [(-1.0) ** (k + 1) for k in range(g.control_points)]
     good = develop(g, cfg)
 
-    def core_for(model):
-        joints = model.actuator_trnid[:, 0]
-        points = [s.theta_controller if n.endswith("theta") else s.psi_controller
-                  for n in good.joint_names
-                  for s in [g.segments[int(n.split("_")[0][1:])]]]
-        return _core.Creature(
-            model=model, model_address=model._address, fuselage_body=1,
-            fuselage_radius=g.body_radius, fuselage_length=g.body_length,
-            tail_radius=g.tail.radius, tail_vertex=good.tail_vertex, tail_bend=g.tail.bend,
-            tail_twist=0.0, tail_spread=g.tail.spread,
-            film_vertices=np.ascontiguousarray([f.vertices for f in good.films]),
-            film_body=np.array([f.body for f in good.films], dtype=np.int32),
-            film_subdivisions=cfg.aero.film_subdivisions,
-            act_qposadr=np.ascontiguousarray(model.jnt_qposadr[joints], dtype=np.int32),
-            act_dofadr=np.ascontiguousarray(model.jnt_dofadr[joints], dtype=np.int32),
-            act_amplitude=good.amplitudes, act_kp=good.kp, act_kv=good.kv,
-            act_tau_max=good.tau_max, act_points=np.ascontiguousarray(points, dtype=float),
-            cycle=g.cycle, mass=good.mass)
-
     out = {}
     for memory in ("4K", "6K", "8K", "12K", "16K"):
         xml = re.sub(r'<size memory="[^"]*"/>', f'<size memory="{memory}"/>', good.xml)
@@ -211,12 +192,13 @@ _ARENA_SCRIPT = textwrap.dedent("""
         out["memory"] = memory
         break
     settings = episode_settings(cfg, steps=500)
-    bad = core_for(small)
+    bad = _core.Creature(small, good.spec)  # the same creature, a too-small arena
     solo = _core.run_batch([good.core], settings, 1)[0]
     batch = _core.run_batch([good.core, bad, good.core, bad], settings, 2)
-    out["bad"] = [{k: batch[i][k] for k in ("end_reason", "error", "steps")} for i in (1, 3)]
-    out["good_unharmed"] = all(batch[i]["fitness"] == solo["fitness"] and
-                               batch[i]["steps"] == solo["steps"] for i in (0, 2))
+    out["bad"] = [{k: getattr(batch[i], k) for k in ("end_reason", "error", "steps")}
+                  for i in (1, 3)]
+    out["good_unharmed"] = all(batch[i].fitness == solo.fitness and
+                               batch[i].steps == solo.steps for i in (0, 2))
     q = np.zeros(small.nq)
     q[3] = 1.0
     w = _core.aero_wrench(bad, q, np.ones(small.nv), aero_params(cfg), 0.0, 0.0, 1.0)
@@ -229,7 +211,7 @@ _ARENA_SCRIPT = textwrap.dedent("""
         out["python_error"] = str(e)[:80]
     wrong = episode_settings(cfg, steps=10)
     wrong.substeps = 7  # timestep * substeps != control_dt
-    out["bad_settings"] = {k: _core.run_batch([good.core], wrong, 1)[0][k]
+    out["bad_settings"] = {k: getattr(_core.run_batch([good.core], wrong, 1)[0], k)
                            for k in ("end_reason", "error")}
     print(json.dumps(out))
 """)
@@ -248,11 +230,11 @@ def test_mujoco_error_inside_cpp_becomes_an_error_result() -> None:
     print(out)
     assert "memory" in out
     for bad in out["bad"]:
-        assert END_REASONS[bad["end_reason"]] == "blowup"
+        assert bad["end_reason"] == "blowup"
         assert "mj_stackAlloc" in bad["error"] and "memory" in bad["error"], bad["error"]
         assert "increase <size memory" in bad["error"]
     assert out["good_unharmed"]
     assert out["wrench_finite"]
     assert out["python_error"] and "nope" in out["python_error"].lower()
-    assert END_REASONS[out["bad_settings"]["end_reason"]] == "blowup"
+    assert out["bad_settings"]["end_reason"] == "blowup"
     assert "substeps" in out["bad_settings"]["error"]

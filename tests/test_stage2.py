@@ -182,7 +182,7 @@ def test_tail_outputs_act_from_the_first_control_step(creature, layout):
         w1[:, -1] = 1.0  # bias only
         w2 = np.zeros((layout.n_out, layout.n_hidden))
         w2[out_index] = 0.5
-        b = _core.Brain(layout.n_in, layout.n_hidden, layout.n_out, w1, w2)
+        b = layout.core(np.concatenate([w1.ravel(), w2.ravel()]))
         s = episode_settings(cfg, steps=3, record=True)
         base = fly([creature], s, 1, [zero_brain(layout)], [builtin("straight").core(ALT)])[0]
         tail = fly([creature], s, 1, [b], [builtin("straight").core(ALT)])[0]

@@ -31,25 +31,40 @@ class BrainError(InputError):
 
 @dataclass(frozen=True)
 class Layout:
+    """The network's layout, defined here once: sizes and where each block of
+    inputs and outputs sits (`offsets`). The weight vector and brain files are
+    this module's, so the C++ loop is handed these offsets (`core`) and
+    computes none of them."""
+
     n_dofs: int    # N: wing joint DOFs of both wings
     n_hidden: int  # H
 
     @property
+    def offsets(self) -> dict[str, int]:
+        """Where the blocks sit (cpp/control.h NetLayout): inputs target (3),
+        velocity (3), gyro (3), the previous outputs except D (2N + 3), bias (1);
+        outputs s and p per DOF (2N), tail bend, twist, spread (3), D (1)."""
+        n = self.n_dofs
+        return {"n_wing": n, "in_target": 0, "in_velocity": 3, "in_gyro": 6,
+                "in_previous": 9, "n_previous": 2 * n + 3, "in_bias": 2 * n + 12,
+                "out_wing": 0, "out_tail": 2 * n, "out_cycle": 2 * n + 3}
+
+    @property
     def n_in(self) -> int:
-        return 2 * self.n_dofs + 13
+        return self.offsets["in_bias"] + 1  # 2N + 13
 
     @property
     def n_out(self) -> int:
-        return 2 * self.n_dofs + 4
+        return self.offsets["out_cycle"] + 1  # 2N + 4
 
     @property
     def n_weights(self) -> int:
-        return self.n_hidden * (4 * self.n_dofs + 17)
+        return self.n_hidden * (self.n_in + self.n_out)  # H (4N + 17)
 
     @classmethod
     def for_genome(cls, genome: Genome, hidden_ratio: float) -> Layout:
-        n = genome.n_dofs
-        return cls(n_dofs=n, n_hidden=max(1, round(hidden_ratio * (2 * n + 13))))
+        n_in = cls(n_dofs=genome.n_dofs, n_hidden=1).n_in
+        return cls(n_dofs=genome.n_dofs, n_hidden=max(1, round(hidden_ratio * n_in)))
 
     def split(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(w1 (H, n_in), w2 (n_out, H)) views of a flat weight vector."""
@@ -62,8 +77,11 @@ class Layout:
 
     def core(self, weights: np.ndarray) -> _core.Brain:
         w1, w2 = self.split(weights)
+        layout = _core.NetLayout()
+        for name, value in self.offsets.items():
+            setattr(layout, name, value)
         return _core.Brain(self.n_in, self.n_hidden, self.n_out,
-                           np.ascontiguousarray(w1), np.ascontiguousarray(w2))
+                           np.ascontiguousarray(w1), np.ascontiguousarray(w2), layout)
 
 
 @dataclass

@@ -124,6 +124,7 @@ class Creature:
     tau_max: np.ndarray
     mass: float
     tail_vertex: np.ndarray
+    spec: _core.CreatureSpec = field(repr=False)  # what `core` was built from
     core: _core.Creature = field(repr=False)
 
     @property
@@ -327,30 +328,40 @@ def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> 
         else:
             amplitudes.append(g.psi)
             points.append(g.psi_controller)
-    joint_ids = model.actuator_trnid[:, 0]
     tail_vertex = np.array([-(genome.body_length / 2 + genome.body_radius), 0.0, 0.0])
-    film_vertices = np.ascontiguousarray(
-        np.array([f.vertices for f in films], dtype=np.float64).reshape(-1, 3, 3))
-    core = _core.Creature(
-        model=model, model_address=model._address, fuselage_body=1,
-        fuselage_radius=genome.body_radius, fuselage_length=genome.body_length,
-        tail_radius=genome.tail.radius, tail_vertex=tail_vertex, tail_bend=genome.tail.bend,
-        tail_twist=0.0, tail_spread=genome.tail.spread, film_vertices=film_vertices,
-        film_body=np.array([f.body for f in films], dtype=np.int32),
-        film_subdivisions=cfg.aero.film_subdivisions,
-        act_qposadr=np.ascontiguousarray(model.jnt_qposadr[joint_ids], dtype=np.int32),
-        act_dofadr=np.ascontiguousarray(model.jnt_dofadr[joint_ids], dtype=np.int32),
-        act_amplitude=np.array(amplitudes, dtype=np.float64),
-        act_kp=np.ascontiguousarray(kp), act_kv=np.ascontiguousarray(kv),
-        act_tau_max=np.ascontiguousarray(tau_max),
-        act_points=np.ascontiguousarray(np.array(points, dtype=np.float64).reshape(len(names), -1)),
-        cycle=genome.cycle, mass=float(model.body_mass.sum()),
-    )
+    spec = creature_spec(genome, cfg, model, films, np.array(amplitudes), points, kp, kv, tau_max,
+                         tail_vertex)
+    core = _core.Creature(model, spec)
     return Creature(genome=genome, config=cfg, model=model, gains=gains, segments=segments,
                     energy=energy, films=films,
                     joint_names=names, amplitudes=np.array(amplitudes), kp=kp, kv=kv,
                     tau_max=tau_max, mass=float(model.body_mass.sum()),
-                    tail_vertex=tail_vertex, core=core)
+                    tail_vertex=tail_vertex, spec=spec, core=core)
+
+
+def creature_spec(genome: Genome, cfg: Config, model: mujoco.MjModel, films: list[Film],
+                  amplitudes: np.ndarray, points: list, kp: np.ndarray, kv: np.ndarray,
+                  tau_max: np.ndarray, tail_vertex: np.ndarray) -> _core.CreatureSpec:
+    """The C++ core's description of a developed creature, every field set:
+    `_core.Creature(model, spec)` flies it. `points` holds each actuator's
+    control points, in actuator order."""
+    joints = model.actuator_trnid[:, 0]
+    spec = _core.CreatureSpec()
+    spec.fuselage_body = 1
+    spec.fuselage_radius, spec.fuselage_length = genome.body_radius, genome.body_length
+    spec.tail_radius, spec.tail_vertex = genome.tail.radius, tail_vertex.tolist()
+    spec.tail_bend, spec.tail_twist, spec.tail_spread = genome.tail.bend, 0.0, genome.tail.spread
+    spec.film_vertices = np.array([f.vertices for f in films], dtype=np.float64).ravel().tolist()
+    spec.film_body = [f.body for f in films]
+    spec.film_subdivisions = cfg.aero.film_subdivisions
+    spec.act_qposadr = model.jnt_qposadr[joints].tolist()
+    spec.act_dofadr = model.jnt_dofadr[joints].tolist()
+    spec.act_amplitude = np.asarray(amplitudes, dtype=np.float64).tolist()
+    spec.act_kp, spec.act_kv = np.asarray(kp).tolist(), np.asarray(kv).tolist()
+    spec.act_tau_max = np.asarray(tau_max).tolist()
+    spec.act_points = np.array(points, dtype=np.float64).ravel().tolist()
+    spec.cycle, spec.mass = genome.cycle, float(model.body_mass.sum())
+    return spec
 
 
 def export_mjcf(genome: Genome, cfg: Config | None = None) -> str:

@@ -14,7 +14,6 @@ numbers. Ray keeps its sockets and logs under $RAY_TMPDIR/ray (default
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import os
@@ -126,7 +125,7 @@ def fly_genome_chunk(genomes: list[dict], config: dict, cull_threshold: float | 
     batch = [Genome.from_dict(g, cfg.genome) for g in genomes]
     results = LocalEvaluator(cfg, workers=threads, steps=steps, record=record).evaluate(
         batch, cull_threshold)
-    return [{f.name: getattr(r, f.name) for f in dataclasses.fields(r)} for r in results]
+    return [r.to_dict() for r in results]
 
 
 _TRAINERS: dict[str, Any] = {}  # per worker process: the last creature developed
@@ -189,7 +188,7 @@ class RayEvaluator:
                                   self.steps, self.record, self.threads)
                 for part in _chunks(genomes, self.chunk)]
         # ray.get keeps the submission order whatever order the chunks finish in
-        return [Result(**d) for part in self.ray.get(refs) for d in part]
+        return [Result.from_dict(d) for part in self.ray.get(refs) for d in part]
 
 
 class RayPathEvaluator:
