@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.evaluate import LocalEvaluator
-from patagia.genome import random_genome
-from patagia.stage1 import _evaluate, seed_population
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.sim.develop import develop
+from patagia.sim.evaluate import LocalEvaluator
+from patagia.stages.stage1 import _evaluate, seed_population
 
 
 class PartByPart:

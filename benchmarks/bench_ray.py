@@ -15,15 +15,20 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from patagia import ray_backend
-from patagia.bench import _cpu_model
-from patagia.config import Config
-from patagia.evaluate import LocalEvaluator
-from patagia.genome import random_genome
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from support.raycluster import LocalCluster  # noqa: E402  (test support, not shipped)
+
+from patagia.bench import cpu_model
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.sim import ray_backend
+from patagia.sim.evaluate import LocalEvaluator
 
 
 def _generation(evaluator, genomes, batch: int) -> tuple[float, list]:
@@ -58,7 +63,7 @@ def main() -> None:
     cluster = None
     t = time.perf_counter()
     if args.address is None:
-        cluster = ray_backend.LocalCluster.start(nodes=2, cpus_per_node=1)
+        cluster = LocalCluster.start(nodes=2, cpus_per_node=1)
         os.environ.update(cluster.driver_env)
     address = args.address or cluster.address
     try:
@@ -88,7 +93,7 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in times.items()}
     report = {
         "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
-        "cpu": _cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
+        "cpu": cpu_model(), "cores": os.cpu_count(), "python": platform.python_version(),
         "ray": ray.__version__, "mujoco": mujoco.__version__,
         "population": args.population, "steps": args.steps, "chunk": args.chunk,
         "batch": remote.batch, "repeats": args.repeats,

@@ -30,10 +30,10 @@ def attitude(quat: np.ndarray) -> tuple[float, float, float]:
 
 
 def main() -> None:
-    from patagia.cli import load_creature_genome
-    from patagia.config import Config
-    from patagia.paths import resolve
-    from patagia.stage2 import Trainer
+    from patagia.cli.main import load_creature_genome
+    from patagia.model.config import Config
+    from patagia.model.paths import resolve
+    from patagia.stages.stage2 import PathEvaluator
 
     ap = argparse.ArgumentParser()
     ap.add_argument("creature", help="genome JSON file or stage-1 run folder")
@@ -51,7 +51,7 @@ def main() -> None:
     cfg.set("sim.roll_rate", a.roll_rate)
     cfg.set("stage2.end_at_path_end", False)  # the path only carries the brain
     genome = load_creature_genome(a.creature, cfg)
-    trainer = Trainer(cfg, genome, 1)
+    trainer = PathEvaluator(cfg, genome, 1)
     lay = trainer.layout
     twist_max = max(abs(v) for v in cfg.genome.tail_twist)
     frac = math.radians(a.twist) / twist_max

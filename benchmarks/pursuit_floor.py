@@ -27,8 +27,13 @@ ALTITUDE = 1000.0
 def pursue(path, speed: float, tau: float, bank_max_deg: float = 60.0, dt: float = 0.05,
            seconds: float = 600.0) -> np.ndarray:
     """Distances to the path (m), one a step, of the ideal follower of `path`
-    (a patagia.paths.Path) until it reaches the path's end."""
-    core = path.core(ALTITUDE, 3, tau, 5.0)
+    (a patagia.model.paths.FlightPath) until it reaches the path's end."""
+    from patagia.model.config import Config
+    from patagia.sim.episode import core_path
+
+    cfg = Config()
+    cfg.sim.altitude, cfg.stage2.target_time = ALTITUDE, tau
+    core = core_path(path, cfg)
     p = np.array([0.0, 0.0, ALTITUDE])
     d = np.array([1.0, 0.0, 0.0])  # a path starts along +x
     rate = G * np.tan(np.radians(bank_max_deg)) / speed
@@ -51,11 +56,11 @@ def pursue(path, speed: float, tau: float, bank_max_deg: float = 60.0, dt: float
 
 def circle(radius: float, turns: float = 1.5, n: int = 2000):
     """A level circle to the left, starting along +x, as a path."""
-    from patagia.paths import Path
+    from patagia.model.paths import FlightPath
 
     a = np.linspace(0.0, 2 * np.pi * turns, n)
     w = np.stack([radius * np.sin(a), radius * (1 - np.cos(a)), np.zeros_like(a)], axis=1)
-    return Path("circle", w)
+    return FlightPath("circle", w)
 
 
 def steady_part(distances: np.ndarray, tau: float, dt: float = 0.05) -> np.ndarray:
@@ -71,7 +76,7 @@ def steady_offset(radius: float, lookahead: float) -> float:
 
 
 def main() -> None:
-    from patagia.paths import resolve
+    from patagia.model.paths import resolve
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--paths", nargs="+", default=["course", "left", "s-curve"])

@@ -129,12 +129,12 @@ def tail_motion(flights: list, per_candidate: int) -> np.ndarray:
 def main() -> None:
     import cma
 
-    from patagia.brain import Brain
-    from patagia.cli import load_creature_genome
-    from patagia.config import Config
-    from patagia.paths import resolve
-    from patagia.stage2 import Evaluation, Trainer, generation_paths, parse_paths_spec
-    from patagia.stage2 import objective as stage2_objective
+    from patagia.cli.main import load_creature_genome
+    from patagia.model.brain import Brain
+    from patagia.model.config import Config
+    from patagia.model.paths import resolve
+    from patagia.stages.stage2 import Evaluation, PathEvaluator, generation_paths, parse_paths_spec
+    from patagia.stages.stage2 import objective as stage2_objective
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", type=Path, required=True)
@@ -201,7 +201,7 @@ def main() -> None:
     for v in a.speeds or [cfg.sim.speed]:
         at = Config.from_dict(cfg.to_dict())
         at.set("sim.speed", v)
-        trainers.append(Trainer(at, genome, a.workers))
+        trainers.append(PathEvaluator(at, genome, a.workers))
     names = trainers[0].creature.joint_names  # the trainers have developed it already
     layout = trainers[0].layout
     if layout.n_hidden < 6:

@@ -56,7 +56,7 @@ def train(run: Path, creature: str, path_args: list[str], optimizer: str, seed: 
 
 
 def fly(creature: str, run: Path, path: str, steps: int) -> dict:
-    from patagia.config import Config
+    from patagia.model.config import Config
 
     seconds = steps * Config.load(run / "config.toml").sim.control_dt
     out = patagia("simulate", creature, "--brain", str(run), "--path", path,
@@ -119,12 +119,12 @@ def study_compare(a: argparse.Namespace) -> list[dict]:
 def generation_curves(run: Path, path: str, steps: int, workers: int) -> dict[str, list]:
     """Each generation's best re-flown on the path for the whole flight (heading
     checked all along, as `simulate` flies it): completion and mean distance."""
-    from patagia.brain import Brain
-    from patagia.config import Config
-    from patagia.develop import develop
-    from patagia.episode import core_path, episode_settings
-    from patagia.episode import fly as fly_batch
-    from patagia.paths import resolve
+    from patagia.model.brain import Brain
+    from patagia.model.config import Config
+    from patagia.model.paths import resolve
+    from patagia.sim.develop import develop
+    from patagia.sim.episode import core_brain, core_path, episode_settings
+    from patagia.sim.episode import fly as fly_batch
 
     cfg = Config.load(run / "config.toml")
     brains = [Brain.load(f) for f in sorted((run / "generations").glob("gen_*.json"))]
@@ -133,7 +133,7 @@ def generation_curves(run: Path, path: str, steps: int, workers: int) -> dict[st
     s.check_time, s.abort_on_heading_failure = steps * cfg.sim.control_dt, False
     flight_path = core_path(resolve(path, cfg.stage2.path_glide_ratio), cfg)
     res = fly_batch([creature] * len(brains), s, workers,
-                    [b.layout.core(b.weights) for b in brains], [flight_path] * len(brains))
+                    [core_brain(b.layout, b.weights) for b in brains], [flight_path] * len(brains))
     return {"completion": [r.completion for r in res],
             "mean_path_distance": [r.mean_path_distance for r in res]}
 
@@ -181,7 +181,7 @@ def study_plot(a: argparse.Namespace) -> list[dict]:
 
 
 def held_out_paths(out: Path, count: int, difficulty: float, glide_ratio: float) -> list[str]:
-    from patagia.paths import random_path
+    from patagia.model.paths import random_path
 
     files = []
     for i in range(count):
@@ -194,7 +194,7 @@ def held_out_paths(out: Path, count: int, difficulty: float, glide_ratio: float)
 
 
 def study_random(a: argparse.Namespace) -> list[dict]:
-    from patagia.config import Config
+    from patagia.model.config import Config
 
     run = a.out / f"random{a.k}_{a.optimizer}_seed{a.seed}"
     wall = train(run, a.creature, ["--paths", f"random:{a.k}"], a.optimizer, a.seed,

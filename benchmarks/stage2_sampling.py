@@ -14,10 +14,10 @@ import time
 
 import numpy as np
 
-from patagia.config import Config
-from patagia.genome import Genome
-from patagia.paths import resolve
-from patagia.stage2 import Trainer
+from patagia.model.config import Config
+from patagia.model.genome import Genome
+from patagia.model.paths import resolve
+from patagia.stages.stage2 import PathEvaluator
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
     cfg.genome.tail_twist, cfg.genome.tail_bend = (-tw, tw), (-bd, bd)
     with open(a.creature) as f:
         genome = Genome.from_dict(json.load(f), cfg.genome)
-    trainer = Trainer(cfg, genome, 2)
+    trainer = PathEvaluator(cfg, genome, 2)
     lay = trainer.layout
     k = lay.n_hidden * lay.n_in
     rng = np.random.default_rng(0)

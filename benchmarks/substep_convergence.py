@@ -25,10 +25,10 @@ import time
 
 import numpy as np
 
-from patagia.config import Config
-from patagia.evaluate import LocalEvaluator
-from patagia.genome import Genome, random_genome
-from patagia.stage1 import _evaluate, needs_recording, seed_population
+from patagia.model.config import Config
+from patagia.model.genome import Genome, random_genome
+from patagia.sim.evaluate import LocalEvaluator
+from patagia.stages.stage1 import _evaluate, needs_recording, seed_population
 
 SUBSTEPS = (0.0025, 0.005, 0.01, 0.0125, 0.025)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from patagia.config import Config
+from patagia.model.config import Config
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -12,10 +12,10 @@ import oracle
 import pytest
 
 from patagia import _core
-from patagia.config import Config
-from patagia.develop import Creature, develop
-from patagia.episode import aero_params
-from patagia.genome import random_genome
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.sim.develop import Creature, develop
+from patagia.sim.episode import aero_params
 
 DEG = math.pi / 180
 

@@ -12,11 +12,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from patagia import _core, pyloop
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.episode import episode_settings, fly
-from patagia.genome import random_genome
+from patagia import _core
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.sim import pyloop
+from patagia.sim.develop import develop
+from patagia.sim.episode import episode_settings, fly
 
 BENCH_KEYS = {
     "bare_us_per_substep", "full_us_per_substep", "full_over_bare", "python_us_per_substep",

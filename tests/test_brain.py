@@ -14,12 +14,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from patagia import _core
-from patagia.brain import Brain, BrainError, Layout
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.episode import episode_settings, fly
-from patagia.genome import random_genome
-from patagia.paths import builtin
+from patagia.model.brain import Brain, BrainError, Layout
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.model.paths import builtin
+from patagia.sim.develop import develop
+from patagia.sim.episode import core_brain, core_path, episode_settings, fly
 
 
 def genome(seed: int, segments: int = 4):
@@ -57,7 +57,7 @@ def test_layout_weight_count_is_h_times_4n_plus_17(segments, ratio):
     w1, w2 = lay.split(np.arange(lay.n_weights, dtype=float))
     assert w1.shape == (lay.n_hidden, lay.n_in) and w2.shape == (lay.n_out, lay.n_hidden)
     assert w1[0, 0] == 0 and w2[-1, -1] == lay.n_weights - 1
-    core = lay.core(np.zeros(lay.n_weights))
+    core = core_brain(lay, np.zeros(lay.n_weights))
     assert (core.n_in, core.n_hidden, core.n_out) == (lay.n_in, lay.n_hidden, lay.n_out)
 
 
@@ -76,7 +76,7 @@ def test_core_forward_equals_numpy(n_dofs, n_hidden):
     for _ in range(5):
         w = rng.normal(0.0, 0.5, lay.n_weights)
         x = rng.normal(0.0, 1.0, lay.n_in)
-        out = lay.core(w).forward(x)
+        out = core_brain(lay, w).forward(x)
         assert out.shape == (lay.n_out,)
         np.testing.assert_allclose(out, numpy_forward(lay, w, x), rtol=0, atol=1e-14)
 
@@ -85,13 +85,14 @@ def test_forward_zero_weights_give_zero_and_no_output_bias():
     lay = Layout(n_dofs=16, n_hidden=20)
     rng = np.random.default_rng(1)
     x = rng.normal(0.0, 1.0, lay.n_in)
-    assert np.all(lay.core(np.zeros(lay.n_weights)).forward(x) == 0.0)
+    assert np.all(core_brain(lay, np.zeros(lay.n_weights)).forward(x) == 0.0)
     # no bias anywhere but the inputs: zero inputs give exactly zero whatever the weights
     w = rng.normal(0.0, 3.0, lay.n_weights)
-    assert np.all(lay.core(w).forward(np.zeros(lay.n_in)) == 0.0)
+    assert np.all(core_brain(lay, w).forward(np.zeros(lay.n_in)) == 0.0)
     # bipolar sigmoid: odd, bounded by 1
-    np.testing.assert_allclose(lay.core(w).forward(-x), -lay.core(w).forward(x), atol=1e-15)
-    big = lay.core(w * 100).forward(x)
+    net = core_brain(lay, w)
+    np.testing.assert_allclose(net.forward(-x), -net.forward(x), atol=1e-15)
+    big = core_brain(lay, w * 100).forward(x)
     assert np.all(np.abs(big) <= 1.0)
 
 
@@ -118,7 +119,7 @@ def test_episode_feeds_the_network_its_documented_inputs(gyro):
     lay = Layout.for_genome(g, 0.5)
     w = np.random.default_rng(0).normal(0.0, 0.3, lay.n_weights)
     s = episode_settings(cfg, steps=40, record=True)
-    r = fly([c], s, 1, [lay.core(w)], [builtin("left").core(cfg.sim.altitude)])[0]
+    r = fly([c], s, 1, [core_brain(lay, w)], [core_path(builtin("left"), cfg)])[0]
     assert r.end_reason == "timeout"
     rec = r.recording
     assert rec["outputs"].shape == (41, lay.n_out)

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from patagia.recording import load_recording
+from patagia.sim.recording import load_recording
 
 
 def run(*args: str, check: bool = True) -> subprocess.CompletedProcess:

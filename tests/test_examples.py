@@ -11,10 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.genome import Genome
-
+from patagia.model.config import Config
+from patagia.model.genome import Genome
+from patagia.sim.develop import develop
 
 EXAMPLES = Path(__file__).parent.parent / "examples"
 
@@ -28,7 +27,7 @@ def _examples(kind: str) -> list[str]:
 def test_example_genomes_load_and_fly(name):
     """Every genome under examples/ is valid under the default ranges and flies
     (a few seconds, as the README's `simulate` would)."""
-    from patagia.episode import fly_one
+    from patagia.sim.episode import fly_one
 
     cfg = Config()
     g = Genome.load(EXAMPLES / name, cfg.genome)
@@ -38,7 +37,7 @@ def test_example_genomes_load_and_fly(name):
 
 @pytest.mark.parametrize("name", _examples("brain"))
 def test_example_brains_load_and_belong_to_an_example_genome(name):
-    from patagia.brain import Brain
+    from patagia.model.brain import Brain
 
     brain = Brain.load(EXAMPLES / name)
     genomes = [Genome.load(EXAMPLES / g).to_dict() for g in _examples("genome")]

@@ -11,10 +11,10 @@ import numpy as np
 import oracle
 import pytest
 
-from patagia.config import Config
-from patagia.develop import Creature, develop
-from patagia.episode import Result, episode_settings, fly
-from patagia.genome import Genome, Tail, WingSegment, random_genome
+from patagia.model.config import Config
+from patagia.model.genome import Genome, Tail, WingSegment, random_genome
+from patagia.sim.develop import Creature, develop
+from patagia.sim.episode import Result, episode_settings, fly
 
 DEG = math.pi / 180
 BEST_FILM_LD = 7.9  # (L/D)max of the default coefficient curves (test_aero pins it)

@@ -20,11 +20,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from patagia.brain import Brain, BrainError, Layout
-from patagia.config import Config, ConfigError
-from patagia.genome import Genome, GenomeError, random_genome
-from patagia.paths import PathError, builtin, load_path
-from patagia.rundir import RunDir, RunDirError, load_checkpoint
+from patagia.model.brain import Brain, BrainError, Layout
+from patagia.model.config import Config, ConfigError
+from patagia.model.genome import Genome, GenomeError, random_genome
+from patagia.model.paths import PathError, builtin, load_path
+from patagia.runs import RunDir, RunDirError, load_checkpoint
 
 FAST = settings(max_examples=300, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow])

@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from patagia import ga
-from patagia.config import GAConfig
+from patagia.model.config import GAConfig
+from patagia.search import ga
 
 
 def test_roulette_probabilities_shift_by_the_minimum():

@@ -10,9 +10,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from patagia.config import Config, GenomeRanges
-from patagia.develop import develop, export_mjcf
-from patagia.genome import Genome, GenomeError, random_genome, validate
+from patagia.model.config import Config, GenomeRanges
+from patagia.model.genome import Genome, GenomeError, random_genome, validate
+from patagia.sim.develop import develop, export_mjcf
 
 
 @pytest.mark.parametrize("seed", range(20))

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from patagia import operators as op
-from patagia.config import GenomeRanges
-from patagia.genome import Genome, Tail, WingSegment, random_genome, validate
+from patagia.model import operators as op
+from patagia.model.config import GenomeRanges
+from patagia.model.genome import Genome, Tail, WingSegment, random_genome, validate
 
 R = GenomeRanges()
 

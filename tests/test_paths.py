@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from patagia import _core
-from patagia.paths import (
+from patagia.model.paths import (
     BUILTIN_NAMES,
-    Path,
+    FlightPath,
     PathError,
     builtin,
     load_path,
@@ -136,9 +136,14 @@ def test_core_path_refuses_too_few_points():
 
 
 def test_python_path_core_lifts_to_the_start_altitude():
-    path = Path("p", CORNER)
+    path = FlightPath("p", CORNER)
     assert path.length == 200.0
-    c = path.core(1000.0, 2, 1.5, 7.0)
+    from patagia.model.config import Config
+    from patagia.sim.episode import core_path as flight_core_path
+
+    cfg = Config()
+    cfg.stage2.lookahead, cfg.stage2.target_time, cfg.stage2.target_min = 2, 1.5, 7.0
+    c = flight_core_path(path, cfg)
     assert c.at(0.0) == (0.0, 0.0, 1000.0)
     assert c.at(1e9) == (100.0, 100.0, 1000.0)
     np.testing.assert_allclose(c.target_point(np.array([0.0, 0, 1000]), 0, 0.0),
@@ -150,7 +155,7 @@ def test_json_and_csv_round_trip_exactly(tmp_path):
     rng = np.random.default_rng(4)
     w = np.cumsum(rng.normal(0.0, 10.0, (12, 3)), axis=0)
     w[0] = 0.0
-    p = Path("wiggle", w)
+    p = FlightPath("wiggle", w)
     p.save(tmp_path / "w.json")
     p.save(tmp_path / "w.csv")
     back = load_path(tmp_path / "w.json")
@@ -276,7 +281,10 @@ def test_every_builtin_resolves_and_starts_at_the_origin_heading_forward(name):
     assert np.array_equal(lvl[:, :2], w[:, :2])
     horiz = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(lvl[:, :2], axis=0), axis=1))])
     np.testing.assert_allclose(w[:, 2], lvl[:, 2] - horiz / 6.0, atol=1e-9)
-    c = p.core(1000.0)
+    from patagia.model.config import Config
+    from patagia.sim.episode import core_path as flight_core_path
+
+    c = flight_core_path(p, Config())
     assert c.length == pytest.approx(p.length)
 
 
@@ -301,7 +309,7 @@ def test_builtin_shapes():
 
 
 def test_random_paths_are_seeded_and_difficulty_changes_them():
-    def rp(seed: int, difficulty: float) -> Path:
+    def rp(seed: int, difficulty: float) -> FlightPath:
         return random_path(np.random.default_rng(seed), difficulty)
 
     a, b = rp(7, 0.5), rp(7, 0.5)
@@ -315,7 +323,7 @@ def test_random_paths_are_seeded_and_difficulty_changes_them():
         assert (w[1] - w[0])[0] == 300.0
         assert p.length >= 2500.0
 
-    def max_turn(p: Path) -> float:
+    def max_turn(p: FlightPath) -> float:
         d = np.diff(p.waypoints[:, :2], axis=0)
         h = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
         return float(np.abs(h).max())

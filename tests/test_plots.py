@@ -11,12 +11,13 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from patagia import _core, plots
-from patagia.cli import main
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.episode import aero_params
-from patagia.genome import random_genome
+from patagia import _core, runs
+from patagia.cli.main import main
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.sim.develop import develop
+from patagia.sim.episode import aero_params
+from patagia.viz import plots
 
 HISTORY = """generation,best,mean,median,aloft,culled,blowups,seconds
 0,312.9,283.7,287.3,2,1,0,0.87
@@ -97,7 +98,7 @@ def test_plot_writes_the_fitness_history_of_a_hand_made_run_folder(genome_file, 
     assert sorted(p.name for p in out.iterdir()) == \
         sorted(f"{n}.png" for n in plots.FIGURES + plots.RUN_FIGURES)
     _is_picture(out / "fitness.png")
-    h = plots.read_history(run / "history.csv")
+    h = runs.read_history(run / "history.csv")
     np.testing.assert_allclose(h["best"], [312.9, 328.3, 328.3, 341.0])
     np.testing.assert_allclose(h["aloft"], [2, 3, 5, 6])
 
@@ -139,24 +140,24 @@ def test_plot_reads_a_real_stage1_run_folder(tmp_path):
     out = run / "plots"
     for n in plots.FIGURES + plots.RUN_FIGURES:
         _is_picture(out / f"{n}.png")
-    h = plots.read_history(run / "history.csv")
+    h = runs.read_history(run / "history.csv")
     assert list(h["generation"]) == [0.0, 1.0]
 
 
 def test_plot_of_several_runs_compares_their_histories(tmp_path, genome_file, capsys):
-    runs = []
+    folders = []
     for seed in (1, 2):
         run = tmp_path / f"seed{seed}"
         assert main(["evolve", "--out", str(run), "--quiet", "--seed", str(seed), "--set",
                      "ga.population=4", "--set", "ga.generations=2", "--set",
                      "fitness.steps=20"]) == 0
-        runs.append(str(run))
+        folders.append(str(run))
     out = tmp_path / "cmp"
-    assert main(["plot", *runs, "-o", str(out)]) == 0
+    assert main(["plot", *folders, "-o", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["compare.png"]
     _is_picture(out / "compare.png")
     # one line a run in each panel, the aloft count as a fraction of the population
-    h = [plots.read_history(Path(r) / "history.csv") for r in runs]
+    h = [runs.read_history(Path(r) / "history.csv") for r in folders]
     fig = plots.compare_figure([("a", h[0], 4), ("b", h[1], 4)], "stage1")
     top, bottom = fig.axes
     assert [ln.get_label() for ln in top.get_lines()] == ["a", "b"]
@@ -172,8 +173,8 @@ def test_plot_of_several_runs_compares_their_histories(tmp_path, genome_file, ca
     assert "lower" in top.get_ylabel() and "off scale" in top.get_title()
     np.testing.assert_allclose(bottom.get_lines()[1].get_ydata(), [0.2, 0.3, 0.9])
     capsys.readouterr()
-    for args, word in ((runs, "-o"), (runs + [str(genome_file)], "not a run folder"),
-                       (runs + ["--seconds", "1"], "--seconds")):
+    for args, word in ((folders, "-o"), (folders + [str(genome_file)], "not a run folder"),
+                       (folders + ["--seconds", "1"], "--seconds")):
         assert main(["plot", *args] + ([] if word == "-o" else ["-o", str(out)])) == 2
         err = capsys.readouterr().err.strip()
         assert "\n" not in err and word in err, err
@@ -204,8 +205,8 @@ def stage2_run(tmp_path_factory, stage2_genome):
 
 
 def _flown(run, path_name: str = "left", steps: int = 80):
-    from patagia.paths import builtin
-    from patagia.stage2 import load_brain
+    from patagia.model.paths import builtin
+    from patagia.runs import load_brain
 
     cfg = Config.load(run / "config.toml")
     brain = load_brain(str(run), cfg)
@@ -386,15 +387,15 @@ def test_path_fitness_figure_scales_to_the_survivors_and_marks_penalties():
 
 def test_stage2_run_trained_on_random_paths_flies_its_best_generations_path(
         stage2_genome, tmp_path):
-    from patagia.stage2 import generation_paths
+    from patagia.model.paths import generation_paths
 
     run = tmp_path / "rnd"
     assert main(["train", "--creature", str(stage2_genome), "--paths", "random:2",
                  "--out", str(run), *TRAIN]) == 0
     cfg = Config.load(run / "config.toml")
-    best = plots.read_history(run / "history.csv")["best"]
+    best = runs.read_history(run / "history.csv")["best"]
     g = len(best) - 1 - int(np.argmin(best[::-1]))
-    path = plots.trained_path(run, cfg)
+    path = runs.trained_path(run, cfg)
     np.testing.assert_array_equal(path.waypoints,
                                   generation_paths("random:2", cfg, 0, g)[0].waypoints)
     assert main(["plot", str(run), "--seconds", "1"]) == 0

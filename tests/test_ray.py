@@ -18,13 +18,16 @@ import pytest
 
 pytest.importorskip("ray", reason="the Ray extra is not installed (pip install 'patagia[ray]')")
 
-from patagia import ray_backend  # noqa: E402
-from patagia.config import Config  # noqa: E402
-from patagia.genome import random_genome  # noqa: E402
-from patagia.paths import builtin, random_path  # noqa: E402
-from patagia.ray_backend import LocalCluster, RayEvaluator, RayPathEvaluator  # noqa: E402
-from patagia.stage1 import evolve  # noqa: E402
-from patagia.stage2 import Trainer  # noqa: E402
+from support import raycluster  # noqa: E402
+from support.raycluster import LocalCluster  # noqa: E402
+
+from patagia.model.config import Config  # noqa: E402
+from patagia.model.genome import random_genome  # noqa: E402
+from patagia.model.paths import builtin, random_path  # noqa: E402
+from patagia.sim import ray_backend  # noqa: E402
+from patagia.sim.ray_backend import RayEvaluator, RayPathEvaluator  # noqa: E402
+from patagia.stages.stage1 import evolve  # noqa: E402
+from patagia.stages.stage2 import PathEvaluator  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -86,7 +89,7 @@ def test_evolve_on_ray_gives_the_history_of_local_threads(cluster: LocalCluster,
 
 def test_ray_evaluator_returns_local_results_in_order_with_cull_and_recording(
         cluster: LocalCluster) -> None:
-    from patagia.evaluate import LocalEvaluator
+    from patagia.sim.evaluate import LocalEvaluator
 
     cfg = _cfg(population=2, generations=1, steps=60)
     rng = np.random.default_rng(8)
@@ -106,7 +109,7 @@ def test_ray_evaluator_returns_local_results_in_order_with_cull_and_recording(
 def test_path_evaluator_on_ray_equals_trainer_evaluate(cluster: LocalCluster) -> None:
     cfg = Config()
     genome = random_genome(np.random.default_rng(2), cfg.genome)
-    trainer = Trainer(cfg, genome, workers=2)
+    trainer = PathEvaluator(cfg, genome, workers=2)
     rng = np.random.default_rng(3)
     weights = [np.zeros(trainer.layout.n_weights)] + \
         [rng.normal(0.0, 0.3, trainer.layout.n_weights) for _ in range(4)]
@@ -118,8 +121,8 @@ def test_path_evaluator_on_ray_equals_trainer_evaluate(cluster: LocalCluster) ->
     np.testing.assert_array_equal(got.completion, want.completion)
     np.testing.assert_array_equal(got.mean_distance, want.mean_distance)
     assert got.groups == want.groups
-    # and through Trainer's evaluator slot
-    via, _ = Trainer(cfg, genome, 1, evaluator=RayPathEvaluator(
+    # and through PathEvaluator's evaluator slot
+    via, _ = PathEvaluator(cfg, genome, 1, evaluator=RayPathEvaluator(
         cfg, genome, cluster.address)).evaluate(weights, paths, check_time=1.0, steps=80)
     np.testing.assert_array_equal(via.fitness, want.fitness)
 
@@ -160,7 +163,7 @@ def test_evolve_cli_on_ray_finishes_the_same_after_a_worker_is_killed(
 
 
 def test_unreachable_cluster_is_one_line_and_exit_2(tmp_path: Path) -> None:
-    nobody = f"127.0.0.1:{ray_backend._free_port()}"
+    nobody = f"127.0.0.1:{raycluster._free_port()}"
     for address in (nobody, "no-port"):
         done = subprocess.run([sys.executable, "-m", "patagia.cli", "evolve", "--out",
                                str(tmp_path / "run"), "--ray", address, "--quiet"],
@@ -173,7 +176,7 @@ def test_unreachable_cluster_is_one_line_and_exit_2(tmp_path: Path) -> None:
 
 def test_train_on_ray_gives_the_history_of_local_threads(cluster: LocalCluster,
                                                        tmp_path: Path) -> None:
-    from patagia.stage2 import train
+    from patagia.stages.stage2 import train
 
     def cfg() -> Config:
         c = Config()

@@ -10,12 +10,13 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from patagia import _core, render
-from patagia.cli import main
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.episode import aero_params
-from patagia.genome import Genome
+from patagia import _core
+from patagia.cli.main import main
+from patagia.model.config import Config
+from patagia.model.genome import Genome
+from patagia.sim.develop import develop
+from patagia.sim.episode import aero_params, core_brain, core_path
+from patagia.viz import render
 
 W, H = 160, 120
 
@@ -314,7 +315,7 @@ def test_bad_render_arguments_exit_2_with_one_line(genome_file, tmp_path, capsys
 # ------------------------------------------------------------------ stage 2
 @pytest.fixture(scope="module")
 def brain_file(tmp_path_factory, cfg):
-    from patagia.brain import Brain, Layout
+    from patagia.model.brain import Brain, Layout
 
     genome = _genome()
     layout = Layout.for_genome(genome, cfg.stage2.hidden_ratio)
@@ -363,19 +364,17 @@ def test_the_moving_tail_drawn_at_rest_matches_the_tail_mesh(creature, flight):
 
 def test_a_brain_flight_draws_the_recorded_tail_pose(creature, cfg, brain_file):
     """The tail drawn at each row is the pose the C++ loop flew with there."""
-    from patagia.episode import episode_settings, fly
-    from patagia.paths import builtin
-    from patagia.stage2 import load_brain
+    from patagia.model.paths import builtin
+    from patagia.runs import load_brain
+    from patagia.sim.episode import episode_settings, fly
 
     brain = load_brain(str(brain_file), cfg)
     path = builtin("left", cfg.stage2.path_glide_ratio)
     flight = render.fly_for_render(creature, cfg, 30, brain=brain, path=path)
     s = episode_settings(cfg, steps=30, record=True)
     s.check_time, s.abort_on_heading_failure = 30 * cfg.sim.control_dt, False
-    st = cfg.stage2
-    rec = fly([creature], s, 1, [brain.layout.core(brain.weights)],
-              [path.core(cfg.sim.altitude, st.lookahead, st.target_time,
-                         st.target_min)])[0].recording
+    rec = fly([creature], s, 1, [core_brain(brain.layout, brain.weights)],
+              [core_path(path, cfg)])[0].recording
     np.testing.assert_array_equal(flight.tail, rec["tail_pose"])
     tail = creature.genome.tail
     np.testing.assert_allclose(flight.tail[0], [tail.bend, 0.0, tail.spread])  # before any output
@@ -389,7 +388,7 @@ def test_a_brain_flight_draws_the_recorded_tail_pose(creature, cfg, brain_file):
 
 
 def test_tail_frame_is_a_right_handed_frame_with_the_core_tail_normal(creature):
-    from patagia.develop import tail_frame
+    from patagia.sim.develop import tail_frame
 
     for bend, twist in ((0.0, 0.0), (0.3, 0.0), (-0.4, 0.5), (0.2, -1.0)):
         f = tail_frame(bend, twist)

@@ -13,10 +13,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from patagia.config import Config, GenomeRanges
-from patagia.develop import develop
-from patagia.episode import END_REASONS, Result, episode_settings, fly
-from patagia.genome import Genome, Tail, WingSegment, random_genome, random_segment, validate
+from patagia.model.config import Config, GenomeRanges
+from patagia.model.genome import Genome, Tail, WingSegment, random_genome, random_segment, validate
+from patagia.sim.develop import develop
+from patagia.sim.episode import END_REASONS, Result, episode_settings, fly
 
 METRICS = ("fitness", "time_aloft", "distance_forward", "mean_speed", "mean_sink_rate",
            "mean_power_per_kg")
@@ -169,10 +169,10 @@ _ARENA_SCRIPT = textwrap.dedent("""
     import mujoco
     import numpy as np
     from patagia import _core
-    from patagia.config import Config
-    from patagia.develop import develop
-    from patagia.episode import aero_params, episode_settings, fly
-    from patagia.genome import random_genome
+    from patagia.model.config import Config
+    from patagia.sim.develop import develop
+    from patagia.sim.episode import aero_params, episode_settings, fly
+    from patagia.model.genome import random_genome
 
     cfg = Config()
     g = random_genome(np.random.default_rng(0))

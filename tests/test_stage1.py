@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from patagia import cli
-from patagia.config import Config
-from patagia.episode import Result
-from patagia.evaluate import LocalEvaluator
-from patagia.genome import Genome, random_genome
-from patagia.stage1 import HISTORY_COLUMNS, cull_threshold, energy_term, evolve
+from patagia import cli, runs
+from patagia.model.config import Config
+from patagia.model.genome import Genome, random_genome
+from patagia.sim.episode import Result
+from patagia.sim.evaluate import LocalEvaluator
+from patagia.stages.stage1 import HISTORY_COLUMNS, cull_threshold, energy_term, evolve
 
 TINY = ["ga.population=12", "ga.generations=4", "fitness.steps=100"]
 
@@ -177,21 +177,21 @@ def test_pipelined_evaluation_equals_evaluating_part_by_part(tmp_path):
 def test_a_genome_that_fails_to_develop_is_a_blowup_in_the_pipeline(monkeypatch):
     """A genome MuJoCo refuses becomes a blow-up result in its place, the rest of
     its part and the next parts are flown as usual."""
-    import patagia.develop
+    import patagia.sim.develop
 
     cfg = tiny_config()
     rng = np.random.default_rng(8)
     genomes = [random_genome(rng, cfg.genome) for _ in range(5)]
     ev = LocalEvaluator(cfg, workers=2)
     expected = [r.metrics() for r in ev.evaluate(genomes, None)]
-    real = patagia.develop.develop
+    real = patagia.sim.develop.develop
 
     def refuse_the_second(genome, config=None, energy=False):
         if genome is genomes[1]:
             raise ValueError("mj_makeData: not enough memory")
         return real(genome, config, energy)
 
-    monkeypatch.setattr(patagia.develop, "develop", refuse_the_second)
+    monkeypatch.setattr(patagia.sim.develop, "develop", refuse_the_second)
     got = [r for part in ev.evaluate_parts([genomes[:3], genomes[3:]], None) for r in part]
     assert got[1].end_reason == "blowup" and got[1].fitness == 0.0
     assert got[1].error == "development failed: ValueError: mj_makeData: not enough memory"
@@ -225,7 +225,7 @@ def test_resume_after_kill_9_equals_the_uninterrupted_run(tmp_path):
     assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
     assert killed_at is not None and not (out / "best.json").exists()
     # a run in progress already flies its last finished generation's best
-    assert cli.load_creature_genome(str(out), cfg) is not None
+    assert runs.load_creature_genome(str(out), cfg) is not None
 
     assert cli.main(["evolve", "--out", str(out), "--resume", "--workers", "1", "--quiet"]) == 0
     assert history(out) == history(tmp_path / "ref")
@@ -412,9 +412,9 @@ def test_a_blow_up_loses_all_energy_height_under_the_energy_term():
     """A blow-up speeds up before it is caught, and a flight MuJoCo stops with an
     error has eq. 11 = 0: neither may look like energy held. Scored from their
     recordings they did, and an energy run bred blowing-up creatures."""
-    from patagia.develop import develop
-    from patagia.episode import fly_one
-    from patagia.stage1 import score
+    from patagia.sim.develop import develop
+    from patagia.sim.episode import fly_one
+    from patagia.stages.stage1 import score
 
     cfg = Config()
     cfg.apply_overrides(["stage1.energy=true"])

@@ -14,7 +14,7 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path as FilePath
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -22,25 +22,31 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from patagia import _core, pyloop
-from patagia.brain import Brain, Layout
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.episode import episode_settings, fly
-from patagia.genome import random_genome
-from patagia.paths import Path, builtin, random_path
-from patagia.stage2 import (
-    Trainer,
-    generation_paths,
-    load_brain,
+from patagia import _core
+from patagia.model.brain import Brain, Layout
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.model.paths import FlightPath, builtin, generation_paths, parse_paths_spec, random_path
+from patagia.runs import load_brain
+from patagia.sim import pyloop
+from patagia.sim.develop import develop
+from patagia.sim.episode import core_brain, core_path, episode_settings, fly
+from patagia.stages.stage2 import (
+    PathEvaluator,
     n_point_crossover,
     next_check_time,
-    parse_paths_spec,
     vector_variation,
 )
 
 ALT = 1000.0
-BACKWARDS = Path("backwards", [[0.0, 0.0, 0.0], [-2000.0, 0.0, -300.0]])
+
+
+def default_core_path(path: FlightPath) -> _core.Path:
+    """The C++ path of `path` under the default config (start at ALT, target 1 s ahead)."""
+    return core_path(path, Config())
+
+
+BACKWARDS = FlightPath("backwards", [[0.0, 0.0, 0.0], [-2000.0, 0.0, -300.0]])
 
 
 def genome(seed: int, segments: int = 4):
@@ -61,17 +67,17 @@ def layout(creature):
 def glider():
     """The hand-made glider (examples/glider.json), developed: it flies straight
     on with zero weights."""
-    from patagia.genome import Genome
+    from patagia.model.genome import Genome
 
     cfg = Config()
-    root = FilePath(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[1]
     g = Genome.from_dict(json.loads((root / "examples" / "glider.json").read_text()),
                          cfg.genome)
     return develop(g, cfg)
 
 
 def zero_brain(layout: Layout) -> _core.Brain:
-    return layout.core(np.zeros(layout.n_weights))
+    return core_brain(layout, np.zeros(layout.n_weights))
 
 
 def body_states(creature, rec) -> tuple[np.ndarray, np.ndarray]:
@@ -96,7 +102,8 @@ def test_zero_weights_reproduce_stage1_bit_for_bit(seed):
     s = episode_settings(cfg, steps=150, record=True)
     stage1 = fly([c], s)[0]
     straight, left = fly([c, c], s, 2, [zero_brain(lay)] * 2,
-                         [builtin("straight").core(ALT), builtin("left").core(ALT)])
+                         [default_core_path(builtin("straight")),
+                          default_core_path(builtin("left"))])
     for r in (straight, left):
         for key in ("qpos", "qvel", "target", "time", "energy"):
             assert np.array_equal(stage1.recording[key], r.recording[key]), key
@@ -148,7 +155,7 @@ def warped_flight(creature, layout):
     cfg = Config()
     w = np.random.default_rng(0).normal(0.0, 0.3, layout.n_weights)
     s = episode_settings(cfg, steps=60, record=True)
-    r = fly([creature], s, 1, [layout.core(w)], [builtin("left").core(ALT)])[0]
+    r = fly([creature], s, 1, [core_brain(layout, w)], [default_core_path(builtin("left"))])[0]
     assert r.end_reason == "timeout"
     return s, r
 
@@ -184,8 +191,9 @@ def test_tail_outputs_act_from_the_first_control_step(creature, layout):
         w2[out_index] = 0.5
         b = _core.Brain(layout.n_in, layout.n_hidden, layout.n_out, w1, w2)
         s = episode_settings(cfg, steps=3, record=True)
-        base = fly([creature], s, 1, [zero_brain(layout)], [builtin("straight").core(ALT)])[0]
-        tail = fly([creature], s, 1, [b], [builtin("straight").core(ALT)])[0]
+        straight = default_core_path(builtin("straight"))
+        base = fly([creature], s, 1, [zero_brain(layout)], [straight])[0]
+        tail = fly([creature], s, 1, [b], [straight])[0]
         assert np.array_equal(base.recording["target"], tail.recording["target"])
         assert np.array_equal(base.recording["qpos"][0], tail.recording["qpos"][0])
         assert not np.array_equal(base.recording["qpos"][1], tail.recording["qpos"][1])
@@ -215,7 +223,7 @@ def test_path_fitness_equals_eq12_from_the_recording(creature, layout, name, wei
     world = path.world(ALT)
     w = np.random.default_rng(1).normal(0.0, weights, layout.n_weights)
     s = episode_settings(cfg, steps=80, record=True)
-    r = fly([creature], s, 1, [layout.core(w)], [path.core(ALT)])[0]
+    r = fly([creature], s, 1, [core_brain(layout, w)], [default_core_path(path)])[0]
     assert r.group == "survivor" and r.end_reason == "timeout"
     rec = r.recording
     pos, vel = body_states(creature, rec)
@@ -226,7 +234,7 @@ def test_path_fitness_equals_eq12_from_the_recording(creature, layout, name, wei
         direction = (world[seg + 1] - world[seg]) / np.linalg.norm(world[seg + 1] - world[seg])
         # the recorded target: s* + max(L_min, |v| τ) along the path
         ahead = max(st2.target_min, np.linalg.norm(vel[k]) * st2.target_time)
-        np.testing.assert_allclose(rec["path_target"][k], path.core(ALT).at(arc + ahead),
+        np.testing.assert_allclose(rec["path_target"][k], default_core_path(path).at(arc + ahead),
                                    rtol=0, atol=1e-9)
         to_target = rec["path_target"][k] - pos[k]
         a_t = np.dot((vel[k] - vel[k - 1]) / dt, to_target / np.linalg.norm(to_target))
@@ -251,9 +259,9 @@ def test_completion_counts_only_the_path_passed_close_by(glider):
     path = builtin("left")
     s = episode_settings(cfg, steps=1600)
     s.check_time = 0.0
-    near = fly([c], s, 1, [zero_brain(lay)], [path.core(ALT)])[0]
+    near = fly([c], s, 1, [zero_brain(lay)], [default_core_path(path)])[0]
     s.reach_distance = 1e9
-    anywhere = fly([c], s, 1, [zero_brain(lay)], [path.core(ALT)])[0]
+    anywhere = fly([c], s, 1, [zero_brain(lay)], [default_core_path(path)])[0]
     assert near.end_reason == anywhere.end_reason == "timeout"
     assert near.mean_path_distance == anywhere.mean_path_distance > 100.0
     straight_leg = 600.0 / path.length
@@ -268,14 +276,14 @@ def test_a_flight_ends_when_its_path_is_done(glider):
     cfg = Config()
     c = glider
     z = zero_brain(Layout.for_genome(c.genome, 0.1))
-    short = Path("short", [[0.0, 0.0, 0.0], [200.0, 0.0, -30.0]])  # its glide slope
+    short = FlightPath("short", [[0.0, 0.0, 0.0], [200.0, 0.0, -30.0]])  # its glide slope
     world = short.world(ALT)
     s = episode_settings(cfg, steps=300, record=True)
     s.speed = 27.0  # its trim speed: no phugoid
     assert cfg.stage2.end_at_path_end and s.end_at_path_end
-    done = fly([c], s, 1, [z], [short.core(ALT)])[0]
+    done = fly([c], s, 1, [z], [default_core_path(short)])[0]
     s.end_at_path_end = False
-    on = fly([c], s, 1, [z], [short.core(ALT)])[0]
+    on = fly([c], s, 1, [z], [default_core_path(short)])[0]
     assert on.end_reason == "timeout" and on.steps == 300
     assert done.end_reason == "path_end" and 50 < done.steps < 300
     assert done.group == "survivor" and done.completion == 1.0
@@ -293,14 +301,14 @@ def test_fitness_signs_closer_and_faster_is_better(creature, layout):
     cfg = Config()
     z = zero_brain(layout)
     on = builtin("straight")
-    off = Path("offset", on.waypoints + [0.0, 30.0, 0.0])
+    off = FlightPath("offset", on.waypoints + [0.0, 30.0, 0.0])
     s = episode_settings(cfg, steps=100)
-    near, far = fly([creature] * 2, s, 1, [z, z], [on.core(ALT), off.core(ALT)])
+    near, far = fly([creature] * 2, s, 1, [z, z], [default_core_path(on), default_core_path(off)])
     assert far.mean_path_distance > near.mean_path_distance + 10
     assert far.path_fitness > near.path_fitness  # the same flight, farther away: worse
     # distance term alone: f = k1 ∫ d dt > 0, and the offset one is larger
     s.k2 = s.k3 = 0.0
-    near1, far1 = fly([creature] * 2, s, 1, [z, z], [on.core(ALT), off.core(ALT)])
+    near1, far1 = fly([creature] * 2, s, 1, [z, z], [default_core_path(on), default_core_path(off)])
     assert 0.0 < near1.path_fitness < far1.path_fitness
     assert near1.path_fitness == pytest.approx(near1.mean_path_distance * 100 * 0.05)
     # speed term alone: f = −k2 ∫ v_t dt ≈ −k2 · progress; a faster push goes farther
@@ -310,13 +318,14 @@ def test_fitness_signs_closer_and_faster_is_better(creature, layout):
         s.k1 = s.k3 = 0.0
         s.speed = speed
         s.reach_distance = 1e9  # completion as the nearest point's progress
-        r = fly([creature], s, 1, [z], [on.core(ALT)])[0]
+        r = fly([creature], s, 1, [z], [default_core_path(on)])[0]
         assert r.path_fitness == pytest.approx(-s.k2 * r.completion * on.length, rel=0.05)
         progress.append(r.path_fitness)
     assert progress[0] > progress[1] > progress[2]
     # flying the wrong way is worse than flying the right way
     s = episode_settings(cfg, steps=100)
-    fwd, back = fly([creature] * 2, s, 1, [z, z], [on.core(ALT), BACKWARDS.core(ALT)])
+    fwd, back = fly([creature] * 2, s, 1, [z, z],
+                    [default_core_path(on), default_core_path(BACKWARDS)])
     assert back.path_fitness > fwd.path_fitness
 
 
@@ -334,7 +343,7 @@ def test_huge_servo_gains_blow_up_reliably(seed):
     c = develop(genome(seed), cfg)
     lay = Layout.for_genome(c.genome, 0.5)
     r = fly([c], episode_settings(cfg, steps=50), 1, [zero_brain(lay)],
-            [builtin("straight").core(ALT)])[0]
+            [default_core_path(builtin("straight"))])[0]
     assert r.end_reason == "blowup" and r.group == "blowup" and r.error == ""
     assert r.path_fitness == cfg.stage2.penalty_blowup  # Q + mean over 0 sound steps
 
@@ -344,23 +353,23 @@ def test_heading_failure_is_p_plus_mean_and_only_before_check_time(creature, lay
     z = zero_brain(layout)
     s = episode_settings(cfg, steps=40)
     s.check_time = 0.0  # never checked: flies on as a (bad) survivor
-    free = fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0]
+    free = fly([creature], s, 1, [z], [default_core_path(BACKWARDS)])[0]
     assert free.group == "survivor" and not free.heading_failure and free.steps == 40
     s.check_time = 0.01  # shorter than one control step: still never checked
-    assert fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0].group == "survivor"
+    assert fly([creature], s, 1, [z], [default_core_path(BACKWARDS)])[0].group == "survivor"
     s.check_time = 1.0
     assert cfg.stage2.abort_heading_failures is False and not s.abort_on_heading_failure
     s.abort_on_heading_failure = True  # the cheap option: end the flight at the failure
-    caught = fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0]
+    caught = fly([creature], s, 1, [z], [default_core_path(BACKWARDS)])[0]
     assert caught.group == "heading_failure" and caught.heading_failure
     assert caught.end_reason == "culled" and caught.steps == 1  # aborted at once
     s.abort_on_heading_failure = False  # the default: fly on, P + the mean of the integral
-    flown = fly([creature], s, 1, [z], [BACKWARDS.core(ALT)])[0]
+    flown = fly([creature], s, 1, [z], [default_core_path(BACKWARDS)])[0]
     assert flown.group == "heading_failure" and flown.steps == 40
     assert flown.path_fitness == pytest.approx(
         s.penalty_heading + free.path_fitness / (40 * cfg.sim.control_dt), rel=1e-12)
     # the right way round there is nothing to catch
-    ok = fly([creature], s, 1, [z], [builtin("straight").core(ALT)])[0]
+    ok = fly([creature], s, 1, [z], [default_core_path(builtin("straight"))])[0]
     assert ok.group == "survivor" and not ok.heading_failure
 
 
@@ -370,7 +379,7 @@ def test_hitting_the_ground_is_a_heading_failure():
     c = develop(genome(1), cfg)
     lay = Layout.for_genome(c.genome, 0.5)
     r = fly([c], episode_settings(cfg, steps=200), 1, [zero_brain(lay)],
-            [builtin("straight").core(3.0)])[0]
+            [core_path(builtin("straight"), cfg)])[0]
     assert r.end_reason == "ground" and r.group == "heading_failure"
     assert cfg.stage2.penalty_heading - 1e4 < r.path_fitness < cfg.stage2.penalty_blowup - 1e5
 
@@ -378,7 +387,7 @@ def test_hitting_the_ground_is_a_heading_failure():
 def test_groups_order_survivors_heading_failures_blowups(creature, layout):
     cfg = Config()
     cfg.stage2.steps = 60
-    trainer = Trainer(cfg, creature.genome, 2)
+    trainer = PathEvaluator(cfg, creature.genome, 2)
     rng = np.random.default_rng(3)
     pop = [np.zeros(trainer.layout.n_weights)] + \
         [rng.normal(0.0, 0.1, trainer.layout.n_weights) for _ in range(3)]
@@ -387,7 +396,7 @@ def test_groups_order_survivors_heading_failures_blowups(creature, layout):
     both, _ = trainer.evaluate(pop, [builtin("straight"), BACKWARDS], check_time=3.0)
     boom_cfg = _blowup_config()
     boom_cfg.stage2.steps = 60
-    boom, _ = Trainer(boom_cfg, creature.genome, 2).evaluate(pop, [builtin("straight")],
+    boom, _ = PathEvaluator(boom_cfg, creature.genome, 2).evaluate(pop, [builtin("straight")],
                                                              check_time=3.0)
     assert good.groups == ["survivor"] * 4
     assert bad.groups == ["heading_failure"] * 4
@@ -478,7 +487,7 @@ def test_generation_paths():
     g1 = generation_paths("random:3", cfg, 7, 1)
     assert not np.array_equal(g0[0].waypoints, g1[0].waypoints)
     assert not np.array_equal(g0[0].waypoints, g0[1].waypoints)
-    assert isinstance(random_path(np.random.default_rng(0)), Path)
+    assert isinstance(random_path(np.random.default_rng(0)), FlightPath)
     assert parse_paths_spec("random:2") == "random:2"
 
 
@@ -488,12 +497,12 @@ TINY = ["--set", "stage2.population=10", "--set", "stage2.generations=5",
         "--set", "stage2.steps=100", "--set", "stage2.hidden_ratio=0.2"]
 
 
-def _train_cmd(genome_file: FilePath, out: FilePath, *extra: str) -> list[str]:
+def _train_cmd(genome_file: Path, out: Path, *extra: str) -> list[str]:
     return [*CLI, "train", "--creature", str(genome_file), "--path", "straight", "--out",
             str(out), "--quiet", "--workers", "2", *TINY, *extra]
 
 
-def _history(run: FilePath) -> list[dict[str, str]]:
+def _history(run: Path) -> list[dict[str, str]]:
     with open(run / "history.csv", newline="") as f:
         return list(csv.DictReader(f))
 
@@ -503,14 +512,14 @@ def _without_seconds(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 
 
 @pytest.fixture(scope="module")
-def genome_file(tmp_path_factory, creature) -> FilePath:
+def genome_file(tmp_path_factory, creature) -> Path:
     f = tmp_path_factory.mktemp("creature") / "g.json"
     f.write_text(creature.genome.to_json())
     return f
 
 
 @pytest.fixture(scope="module")
-def ga_run(tmp_path_factory, genome_file) -> FilePath:
+def ga_run(tmp_path_factory, genome_file) -> Path:
     """GA with a fixed check time (α = 1): a stationary objective."""
     out = tmp_path_factory.mktemp("ga") / "run"
     done = subprocess.run(_train_cmd(genome_file, out, "--set", "stage2.check_alpha=1.0"),
@@ -521,7 +530,7 @@ def ga_run(tmp_path_factory, genome_file) -> FilePath:
 
 
 @pytest.fixture(scope="module")
-def cmaes_run(tmp_path_factory, genome_file) -> FilePath:
+def cmaes_run(tmp_path_factory, genome_file) -> Path:
     """CMA-ES with the default check time (α = 0.25, growing with the survivors)."""
     out = tmp_path_factory.mktemp("cmaes") / "run"
     done = subprocess.run(_train_cmd(genome_file, out, "--optimizer", "cmaes"),
@@ -530,12 +539,12 @@ def cmaes_run(tmp_path_factory, genome_file) -> FilePath:
     return out
 
 
-def _run_trainer(run: FilePath) -> tuple[Trainer, float]:
-    from patagia.stage2 import _read_toml
+def _run_trainer(run: Path) -> tuple[PathEvaluator, float]:
+    from patagia.stages.stage2 import _read_toml
 
     cfg = Config.from_dict(_read_toml(run / "config.toml"))
     brain = Brain.load(run / "best.json")
-    return Trainer(cfg, brain.genome, 2), cfg.stage2.steps * cfg.sim.control_dt
+    return PathEvaluator(cfg, brain.genome, 2), cfg.stage2.steps * cfg.sim.control_dt
 
 
 def test_train_ga_never_loses_its_best_on_a_stationary_objective(ga_run):
@@ -564,7 +573,7 @@ def test_a_short_train_run_improves_on_its_first_generation_and_on_the_stage1_ga
     """The hand-made glider learns something of a left turn in 60 evaluations: the
     best fitness falls over the generations, and the best brain beats the zero brain
     (the stage-1 gait, which flies straight on) on the same objective."""
-    glider = FilePath(__file__).resolve().parent.parent / "examples" / "glider.json"
+    glider = Path(__file__).resolve().parent.parent / "examples" / "glider.json"
     out = tmp_path / "run"
     done = subprocess.run(
         [*CLI, "train", "--creature", str(glider), "--path", "left", "--out", str(out),
@@ -607,7 +616,7 @@ def test_train_check_time_follows_eq14(cmaes_run):
     assert ev.fitness[0] == best[g]
 
 
-def _kill_midway(cmd: list[str], out: FilePath, after: int) -> int:
+def _kill_midway(cmd: list[str], out: Path, after: int) -> int:
     """Start a run, kill -9 it once `after` generations are checkpointed; the
     generation reached at the kill."""
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -702,7 +711,8 @@ def test_simulate_with_brain_prints_path_metrics(ga_run, genome_file, creature):
     s = episode_settings(cfg, steps=80)
     s.check_time = 80 * 0.05
     s.abort_on_heading_failure = False
-    r = fly([creature], s, 1, [brain.layout.core(brain.weights)], [builtin("course").core(ALT)])[0]
+    r = fly([creature], s, 1, [core_brain(brain.layout, brain.weights)],
+            [default_core_path(builtin("course"))])[0]
     assert m["path_fitness"] == r.path_fitness and m["completion"] == r.completion
     # a brain file works as well as its run folder
     done2 = subprocess.run([*CLI, "simulate", str(genome_file), "--brain",
@@ -730,7 +740,7 @@ def test_simulate_refuses_a_brain_for_another_creature(tmp_path, ga_run):
 
 
 def test_random_paths_training_is_the_same_at_any_worker_count(tmp_path, creature):
-    from patagia.stage2 import train
+    from patagia.stages.stage2 import train
 
     def run(workers: int, out: str) -> tuple[list[dict[str, str]], dict]:
         cfg = Config()
@@ -779,7 +789,7 @@ def test_init_starts_from_the_given_brain(tmp_path, genome_file, ga_run, optimiz
     """--init BRAIN: the GA's first individual is that brain, so generation 0's
     best is at least as good as it; CMA-ES's mean starts there; the start
     travels in train.json, so the run resumes the same."""
-    from patagia.stage2 import _cmaes
+    from patagia.stages.stage2 import _cmaes
 
     start = Brain.load(ga_run / "best.json")
     out = tmp_path / optimizer
@@ -853,8 +863,8 @@ def test_simulate_flies_a_brain_with_the_config_it_was_trained_under(tmp_path, g
         s = episode_settings(cfg, steps=60)
         s.check_time = 60 * 0.05
         s.abort_on_heading_failure = False
-        flights[gyro] = fly([creature], s, 1, [brain.layout.core(brain.weights)],
-                            [builtin("left").core(ALT)])[0].path_fitness
+        flights[gyro] = fly([creature], s, 1, [core_brain(brain.layout, brain.weights)],
+                            [default_core_path(builtin("left"))])[0].path_fitness
     assert flights["rate"] != flights["gravity"]  # the setting matters for this brain
     for source in (out, out / "best.json", out / "generations" / "gen_0000.json"):
         done = subprocess.run([*CLI, "simulate", str(genome_file), "--brain", str(source),
@@ -888,7 +898,7 @@ def test_distance_objective_ranks_by_mean_distance_and_completion(tmp_path, geno
 
 
 def test_evaluations_combine_as_means_and_the_worst_group():
-    from patagia.stage2 import Evaluation
+    from patagia.stages.stage2 import Evaluation
 
     a = Evaluation(np.array([1.0, 4.0]), ["survivor", "blowup"], np.array([1.0, 0.5]),
                    np.array([2.0, 8.0]))

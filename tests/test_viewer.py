@@ -18,12 +18,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from patagia import cli, viewer
-from patagia.brain import Brain, Layout
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.genome import random_genome
-from patagia.paths import builtin
+from patagia import cli
+from patagia.cli import view as view_command
+from patagia.errors import UsageError
+from patagia.model.brain import Brain, Layout
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.model.paths import builtin
+from patagia.sim.develop import develop
+from patagia.viz import viewer
 
 CHROMIUM = "/usr/bin/chromium"
 # software WebGL in headless chromium: ANGLE on SwiftShader (Vulkan)
@@ -172,7 +175,7 @@ def test_scene_handles_follow_the_shown_frame(creature, cfg):
 
 
 def test_run_folder_offers_each_generation_and_the_last_population(tmp_path, cfg):
-    from patagia.stage1 import evolve
+    from patagia.stages.stage1 import evolve
 
     small = Config()
     small.apply_overrides(["ga.population=4", "ga.generations=2", "fitness.steps=10"])
@@ -197,11 +200,11 @@ def test_stage2_run_folder_flies_its_brain_on_its_training_path(tmp_path, cfg):
              "--set", "stage2.steps=20"]
     assert cli.main(["train", "--creature", str(g), "--path", "zigzag", "--out",
                      str(tmp_path / "one"), "--quiet", *small]) == 0
-    assert viewer._trained_path(tmp_path / "one") == "zigzag"
+    assert view_command._trained_path(tmp_path / "one") == "zigzag"
     assert cli.main(["train", "--creature", str(g), "--paths", "random:2", "--out",
                      str(tmp_path / "many"), "--quiet", *small]) == 0
-    with pytest.raises(cli.UsageError, match="pass --path"):
-        viewer._trained_path(tmp_path / "many")
+    with pytest.raises(UsageError, match="pass --path"):
+        view_command._trained_path(tmp_path / "many")
 
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, cfg):
@@ -406,7 +409,7 @@ def test_a_thread_left_running_does_not_hold_the_process_after_a_stop(stopped, c
     had stopped, and the stacks of what still ran on stderr."""
     script = (
         "import threading\n"
-        "from patagia.viewer import _end_process_after\n"
+        "from patagia.viz.viewer import _end_process_after\n"
         "threading.Thread(target=threading.Event().wait, name='stuck').start()\n"
         "stopped = threading.Event()\n"
         f"{'stopped.set()' if stopped else 'pass'}\n"

@@ -16,11 +16,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from . import _core, pyloop
-from .config import Config
-from .develop import Creature, develop
-from .episode import episode_settings, fly
-from .genome import random_genome
+from . import _core
+from .model.config import Config
+from .model.genome import random_genome
+from .sim import pyloop
+from .sim.develop import Creature, develop
+from .sim.episode import episode_settings, fly
 
 # The representative creature: 7 segments a wing, 15 bodies, 28 servos.
 GENOME_SEED = 0
@@ -163,7 +164,7 @@ def _python_call_overhead(substeps: int) -> float:
     return time.perf_counter() - t
 
 
-def _cpu_model() -> str:
+def cpu_model() -> str:
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
@@ -179,7 +180,7 @@ def machine() -> dict[str, object]:
         usable = len(os.sched_getaffinity(0))
     except AttributeError:
         usable = os.cpu_count() or 1
-    return {"cpu": _cpu_model(), "cores": os.cpu_count() or 1, "cores_usable": usable,
+    return {"cpu": cpu_model(), "cores": os.cpu_count() or 1, "cores_usable": usable,
             "python": platform.python_version(), "mujoco": mujoco.__version__,
             "numpy": np.__version__, "platform": platform.platform(),
             "load_average_1min": round(os.getloadavg()[0], 2)}

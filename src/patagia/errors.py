@@ -1,8 +1,14 @@
-"""The one base class of every user-facing input error: the CLI prints its
-one-line message and exits 2."""
+"""The one error family of every user-facing input error. Library modules raise
+a kind of `InputError` (ConfigError, GenomeError, BrainError, PathError,
+RunDirError, ...); the command line (`patagia.cli.main`) alone turns it into one
+line on stderr and exit code 2."""
 
 from __future__ import annotations
 
 
 class InputError(ValueError):
     """Bad input from the user: a file, a value, a flag (one clear line)."""
+
+
+class UsageError(InputError):
+    """A command-line argument that is not acceptable (one clear line)."""

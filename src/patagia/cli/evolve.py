@@ -1,0 +1,80 @@
+"""`patagia evolve`: stage 1 into a run folder."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import UsageError
+from ..model.config import Config
+from ..runs import RunDir, RunDirError
+from ..stages.stage1 import RESUMABLE_KEYS, STAGE, evolve, needs_recording, seed_population
+from .common import command_config
+
+
+def cmd_evolve(args: argparse.Namespace) -> int:
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: expected at least 1")
+    out = Path(args.out)
+    try:
+        if args.resume:
+            if args.config:
+                raise UsageError("--config cannot be used with --resume: the run folder's "
+                                 "config.toml is used")
+            if args.init:
+                raise UsageError("--init cannot be used with --resume: the run already "
+                                 "has its generations")
+            run = RunDir.open(out, STAGE)
+            meta = run.meta()
+            seed = int(meta.get("seed", 0))
+            if args.seed is not None and args.seed != seed:
+                raise UsageError(f"--seed {args.seed}: the run in {out} uses seed {seed}")
+            cfg = Config.load(out / "config.toml")
+            for item, key, saved in cfg.changes(args.set or []):
+                if key not in RESUMABLE_KEYS:
+                    raise UsageError(f"--set {item!r}: the run has {key} = {saved!r}, and only "
+                                     f"{', '.join(RESUMABLE_KEYS)} can change on --resume")
+            cfg.apply_overrides(args.set or [])
+        else:
+            cfg = command_config(args)
+            seed = 0 if args.seed is None else args.seed
+        evaluator = None
+        if args.ray:
+            from ..sim.ray_backend import RayEvaluator
+
+            evaluator = RayEvaluator(cfg, args.ray, threads=args.workers,
+                                     record=needs_recording(cfg))
+        init = seed_population(args.init, cfg) if args.init else None
+        result = evolve(cfg, out, seed=seed, workers=args.workers, resume=args.resume,
+                        overwrite=args.overwrite, evaluator=evaluator, progress=not args.quiet,
+                        init=init)
+    except RunDirError as e:
+        raise UsageError(str(e)) from None
+    rec = result.best_record
+    print(f"best fitness {rec['fitness']:.4g} (time aloft {rec['time_aloft']:.4g} s, "
+          f"{rec['end_reason']}) after {len(result.history)} generations; "
+          f"{result.evaluations} evaluations; best genome in {out / 'best.json'}")
+    return 0
+
+
+def register_cli(subparsers, common) -> None:
+    p = subparsers.add_parser(
+        "evolve", help="stage 1: evolve body and gait (the paper's GA) into a run folder")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="flight threads (results do not "
+                   "depend on it)")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help="continue the run in DIR from its last finished generation")
+    mode.add_argument("--overwrite", action="store_true",
+                      help="replace the run in DIR (removes only run files)")
+    p.add_argument("--init", metavar="RUN_OR_GENOME", help="start generation 0 from this "
+                   "stage-1 run's last population (fittest first) or this genome file, "
+                   "then random genomes, all flown under this run's config")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
+                   "('auto': the one started here; --workers threads per task)")
+    common(p)
+    p.set_defaults(func=cmd_evolve)
+

@@ -1,0 +1,74 @@
+"""`patagia train`: stage 2 into a run folder."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import UsageError
+from ..model.config import Config
+from ..model.paths import PathError, parse_paths_spec
+from ..runs import load_brain, load_creature_genome
+from ..stages.stage2 import train
+from .common import command_config
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    cfg = command_config(args)
+    if args.optimizer:
+        cfg.set("stage2.optimizer", args.optimizer)
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: expected at least 1")
+    if args.resume and (args.config or args.init):
+        raise UsageError("--resume continues with the run's saved config.toml: drop "
+                          "--config/--init")
+    saved = Path(args.out) / "config.toml"
+    if args.resume and saved.is_file():  # repeating the run's own settings is fine
+        given = {item: f"--set {item!r}" for item in args.set or []}
+        if args.optimizer:
+            given[f"stage2.optimizer={args.optimizer}"] = f"--optimizer {args.optimizer}"
+        changed = Config.load(saved).changes(list(given))
+        if changed:
+            item, key, value = changed[0]
+            raise UsageError(f"{given[item]}: the run has {key} = {value!r}; --resume "
+                              "continues with the run's saved config.toml (drop it, or "
+                              "start a new run)")
+    if args.resume:
+        genome, spec = None, ""
+    else:
+        if not args.creature:
+            raise UsageError("--creature is required (a genome file or a stage-1 run folder)")
+        if bool(args.path) == bool(args.paths):
+            raise PathError("give exactly one of --path NAME_OR_FILE or --paths random:K")
+        genome = load_creature_genome(args.creature, cfg)
+        spec = parse_paths_spec(args.paths) if args.paths else args.path
+    init = load_brain(args.init, cfg) if args.init else None
+    summary = train(cfg, genome, spec, args.out, seed=args.seed, workers=args.workers,
+                    resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
+                    ray=args.ray, init=init)
+    print(f"best path fitness {summary['best_fitness']:.6g} after {summary['generations']} "
+          f"generations -> {args.out}/best.json")
+    return 0
+
+
+def register_cli(sub, common) -> None:
+    tr = sub.add_parser("train", help="stage 2: evolve a network that makes a creature "
+                                      "follow a path")
+    tr.add_argument("--creature", help="genome JSON file or stage-1 run folder")
+    tr.add_argument("--path", help="built-in path name or a path file (JSON/CSV)")
+    tr.add_argument("--paths", help="random:K — K fresh random paths per generation")
+    tr.add_argument("--optimizer", choices=["ga", "cmaes"])
+    tr.add_argument("--init", metavar="BRAIN_OR_RUN", help="start from this brain (same "
+                    "creature and layout) instead of the zero network")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--workers", type=int, default=2)
+    tr.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
+                    "('auto': the one started here; --workers threads per task)")
+    tr.add_argument("--out", required=True, help="run folder")
+    g = tr.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true")
+    g.add_argument("--overwrite", action="store_true")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    common(tr)
+    tr.set_defaults(func=cmd_train)
+

@@ -1,0 +1,2 @@
+"""Plain data: the configuration, genomes and their operators, brains, flight
+paths. Nothing here imports MuJoCo or the C++ core."""

@@ -1,0 +1,123 @@
+"""The stage-2 network layout and its weight vector (DESIGN.md §2.6).
+
+Inputs (n_in = 2N + 13 for N wing DOFs): target (3) and velocity (3) in body
+axes, gyro (3: body angular velocity, or with `stage2.gyro = "gravity"` the down
+direction in body axes), the previous outputs except D (2N + 3),
+bias (1). Outputs (n_out = 2N + 4): per wing DOF a scaling s and a phase p,
+then tail bend, twist, spread, then the cycle duration D. One hidden layer of
+H neurons, bipolar sigmoid, no output bias, so the weight count is
+H·(n_in + n_out) = H·(4N + 17), the paper's chromosome length.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .genome import Genome, GenomeError
+
+FORMAT = "patagia.brain"
+VERSION = 1
+
+
+class BrainError(InputError):
+    """A brain file or weight vector that does not fit (one clear line)."""
+
+
+@dataclass(frozen=True)
+class Layout:
+    n_dofs: int    # N: wing joint DOFs of both wings
+    n_hidden: int  # H
+
+    @property
+    def n_in(self) -> int:
+        return 2 * self.n_dofs + 13
+
+    @property
+    def n_out(self) -> int:
+        return 2 * self.n_dofs + 4
+
+    @property
+    def n_weights(self) -> int:
+        return self.n_hidden * (4 * self.n_dofs + 17)
+
+    @classmethod
+    def for_genome(cls, genome: Genome, hidden_ratio: float) -> Layout:
+        n = genome.n_dofs
+        return cls(n_dofs=n, n_hidden=max(1, round(hidden_ratio * (2 * n + 13))))
+
+    def split(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(w1 (H, n_in), w2 (n_out, H)) views of a flat weight vector."""
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (self.n_weights,):
+            raise BrainError(f"weight vector has {w.size} values, expected {self.n_weights} "
+                             f"(H={self.n_hidden}, N={self.n_dofs})")
+        k = self.n_hidden * self.n_in
+        return w[:k].reshape(self.n_hidden, self.n_in), w[k:].reshape(self.n_out, self.n_hidden)
+
+
+
+@dataclass
+class Brain:
+    """A trained network for one creature (the genome travels with it)."""
+
+    genome: Genome
+    layout: Layout
+    weights: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {"format": FORMAT, "version": VERSION, "n_dofs": self.layout.n_dofs,
+                "n_hidden": self.layout.n_hidden, "weights": [float(x) for x in self.weights],
+                "genome": self.genome.to_dict()}
+
+    def save(self, path: str | Path) -> None:
+        p = Path(path)
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict()) + "\n")
+        tmp.replace(p)
+
+    @classmethod
+    def from_dict(cls, data: object, ranges=None) -> Brain:
+        if not isinstance(data, dict):
+            raise BrainError("brain: expected a JSON object")
+        if data.get("format") != FORMAT:
+            raise BrainError(f"brain: format must be {FORMAT!r}")
+        if data.get("version") != VERSION:
+            raise BrainError(f"brain: version must be {VERSION}")
+        try:
+            genome = Genome.from_dict(data.get("genome"), ranges)
+        except GenomeError as e:
+            raise BrainError(f"brain.genome: {e}") from None
+        n_dofs, n_hidden, weights = data.get("n_dofs"), data.get("n_hidden"), data.get("weights")
+        if not isinstance(n_hidden, int) or isinstance(n_hidden, bool) or n_hidden < 1:
+            raise BrainError("brain.n_hidden: expected a positive integer")
+        if n_dofs != genome.n_dofs:
+            raise BrainError(f"brain.n_dofs = {n_dofs!r} does not match its genome "
+                             f"({genome.n_dofs} wing DOFs)")
+        if not isinstance(weights, list) or not all(
+                isinstance(x, int | float) and not isinstance(x, bool) for x in weights):
+            raise BrainError("brain.weights: expected a list of numbers")
+        w = np.array(weights, dtype=np.float64)
+        if not np.all(np.isfinite(w)):
+            raise BrainError("brain.weights: every weight must be finite")
+        layout = Layout(n_dofs=genome.n_dofs, n_hidden=n_hidden)
+        layout.split(w)
+        return cls(genome=genome, layout=layout, weights=w)
+
+    @classmethod
+    def load(cls, path: str | Path, ranges=None) -> Brain:
+        p = Path(path)
+        try:
+            data = json.loads(p.read_text())
+        except OSError as e:
+            raise BrainError(f"cannot read brain {p}: {e.strerror or e}") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise BrainError(f"brain {p} is not valid JSON: {e}") from None
+        try:
+            return cls.from_dict(data, ranges)
+        except BrainError as e:
+            raise BrainError(f"{p}: {e}") from None

@@ -1,0 +1,384 @@
+"""One typed configuration with the paper's Table 1 defaults, TOML in/out and
+per-key overrides (`--set ga.population=60`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+
+DEG = math.pi / 180.0
+
+
+class ConfigError(InputError):
+    """A configuration key or value that is not acceptable (one clear line)."""
+
+
+def _rng(lo: float, hi: float) -> dict:
+    return {"range": (lo, hi)}
+
+
+@dataclass
+class GenomeRanges:
+    """Ranges of every gene (Table 1 and DESIGN.md §2.1); angles in radians."""
+
+    body_radius: tuple[float, float] = (0.1, 0.4)
+    body_length: tuple[float, float] = (0.6, 1.6)
+    segments: tuple[int, int] = (4, 10)
+    segment_length: tuple[float, float] = (0.2, 0.8)
+    wing_radius: float = 0.05
+    psi: tuple[float, float] = (10 * DEG, 70 * DEG)
+    theta: tuple[float, float] = (0.0, 0.0)
+    theta_motion: float = 45 * DEG  # the θ joint moves ±45° in flight
+    cycle: tuple[float, float] = (0.2, 0.6)
+    control_points: tuple[int, int] = (2, 6)
+    tail_radius: tuple[float, float] = (0.2, 1.0)
+    tail_bend: tuple[float, float] = (-30 * DEG, 30 * DEG)
+    tail_twist: tuple[float, float] = (-30 * DEG, 30 * DEG)
+    tail_spread: tuple[float, float] = (30 * DEG, 120 * DEG)
+    density: float = 1000.0
+
+
+@dataclass
+class ServoConfig:
+    """PD position servos sized from inertia (DESIGN.md §2.2)."""
+
+    omega: float = field(default=160.0, metadata=_rng(1.0, 1e4))  # rad/s
+    zeta: float = field(default=1.0, metadata=_rng(0.0, 10.0))
+    # torque limit = torque_limit * g * (outboard mass moment about the joint axis):
+    # the servo can hold this many times its outboard weight out horizontally
+    torque_limit: float = field(default=10.0, metadata=_rng(0.0, 1e6))
+    # joint armature (rotor inertia) as a fraction of the composite inertia:
+    # without it coupled joint modes outrun the substep (docs/model.md)
+    armature: float = field(default=0.1, metadata=_rng(0.0, 10.0))
+
+
+@dataclass
+class AeroConfig:
+    """Lift/drag curves and resistance (DESIGN.md §2.4)."""
+
+    enabled: bool = True
+    rho: float = field(default=1.21, metadata=_rng(0.0, 1e3))
+    cl0: float = 0.15
+    cl_slope: float = 4.0
+    alpha_stall: float = field(default=17 * DEG, metadata=_rng(0.01, math.pi / 2))
+    stall_sharpness: float = field(default=50.0, metadata=_rng(1e-3, 1e4))
+    cd0: float = field(default=0.05, metadata=_rng(0.0, 10.0))
+    induced: float = field(default=0.08, metadata=_rng(0.0, 10.0))
+    cd_max: float = field(default=1.2, metadata=_rng(0.0, 10.0))
+    body_cd: float = field(default=1.0, metadata=_rng(0.0, 10.0))
+    film_subdivisions: int = field(default=2, metadata=_rng(1, 8))
+
+
+@dataclass
+class SimConfig:
+    """Time stepping and start state."""
+
+    control_dt: float = field(default=0.05, metadata=_rng(1e-4, 1.0))  # the paper's step
+    substep: float = field(default=0.005, metadata=_rng(1e-5, 0.1))  # physics step
+    altitude: float = field(default=1000.0, metadata=_rng(0.0, 1e6))
+    speed: float = field(default=50.0, metadata=_rng(0.0, 1e3))
+    # a lateral disturbance at the start (rad/s about the forward axis): the
+    # symmetric flight of 0 never tests whether a creature keeps its bank
+    roll_rate: float = field(default=0.0, metadata=_rng(-100.0, 100.0))
+    gravity: float = field(default=9.81, metadata=_rng(0.0, 100.0))
+    blowup_speed: float = field(default=1000.0, metadata=_rng(1.0, 1e6))
+
+    @property
+    def substeps(self) -> int:
+        return max(1, round(self.control_dt / self.substep))
+
+
+@dataclass
+class FitnessConfig:
+    """Stage-1 fitness (eq. 11) and its early ends."""
+
+    steps: int = field(default=500, metadata=_rng(1, 10**7))
+    ka: float = 20.0
+    kb: float = 1.0
+    kc: float = 2.0
+    cull_fraction: float = field(default=0.25, metadata=_rng(0.0, 1.0))
+    cull_ratio: float = field(default=0.2, metadata=_rng(0.0, 1.0))
+
+
+@dataclass
+class GAConfig:
+    """The paper's generational GA (Results section)."""
+
+    population: int = field(default=200, metadata=_rng(2, 10**6))
+    generations: int = field(default=100, metadata=_rng(0, 10**6))
+    elite: float = field(default=0.2, metadata=_rng(0.0, 1.0))
+    copy: float = field(default=0.3, metadata=_rng(0.0, 1.0))
+    crossover: float = field(default=0.3, metadata=_rng(0.0, 1.0))
+    graft: float = field(default=0.3, metadata=_rng(0.0, 1.0))
+    random: float = field(default=0.1, metadata=_rng(0.0, 1.0))
+    tournament: float = field(default=0.9, metadata=_rng(0.5, 1.0))
+    mutation_rate: float = field(default=0.1, metadata=_rng(0.0, 1.0))
+    mutation_scale: float = field(default=0.1, metadata=_rng(0.0, 10.0))
+    crossover_points: tuple[int, int] = (1, 1)
+
+
+@dataclass
+class Stage1Config:
+    """Optional energy-holding fitness term added to eq. 11 (DESIGN.md §2.5), off by
+    default; scored from the recorded flight, meant for flights of 30 s or more."""
+
+    energy: bool = False
+    # fitness per metre of energy height z + v²/2g gained from `settle` s to the end
+    energy_weight: float = field(default=1.0, metadata=_rng(0.0, 1e6))
+    settle: float = field(default=5.0, metadata=_rng(0.0, 1e6))  # s
+    power_budget: float = field(default=200.0, metadata=_rng(0.0, 1e9))  # W/kg
+    # fitness lost per W/kg above the budget per second aloft
+    power_weight: float = field(default=1.0, metadata=_rng(0.0, 1e6))
+    attitude_limit: float = field(default=60 * DEG, metadata=_rng(0.0, math.pi))
+    # fitness lost per radian·second of roll or pitch beyond the limit
+    attitude_weight: float = field(default=20.0, metadata=_rng(0.0, 1e6))
+
+
+@dataclass
+class Stage2Config:
+    """The path-following network and its GA (DESIGN.md §2.6)."""
+
+    population: int = field(default=200, metadata=_rng(2, 10**6))
+    generations: int = field(default=300, metadata=_rng(0, 10**6))
+    steps: int = field(default=1000, metadata=_rng(1, 10**7))
+    optimizer: str = "ga"  # ga or cmaes
+    hidden_ratio: float = field(default=1.0, metadata=_rng(0.01, 4.0))  # H / inputs (1-2)
+    init_scale: float = field(default=0.1, metadata=_rng(0.0, 100.0))  # initial weight std
+    cmaes_sigma: float = field(default=0.1, metadata=_rng(1e-6, 100.0))
+    k1: float = 1.0
+    k2: float = 3.0
+    k3: float = 2.0
+    penalty_heading: float = 1e6  # P (eq. 13)
+    penalty_blowup: float = 2e6   # Q
+    check_alpha: float = field(default=0.25, metadata=_rng(0.0, 1.0))  # eq. 14 α
+    crossover_points: tuple[int, int] = (1, 4)
+    mutation_rate: float = field(default=0.05, metadata=_rng(0.0, 1.0))
+    mutation_scale: float = field(default=0.1, metadata=_rng(0.0, 100.0))
+    target_time: float = field(default=1.0, metadata=_rng(0.0, 100.0))  # τ, s
+    target_min: float = field(default=5.0, metadata=_rng(0.0, 1e4))     # L_min, m
+    lookahead: int = field(default=3, metadata=_rng(1, 1000))  # segments searched ahead
+    # completion: the arc length of the path passed within this distance, m
+    reach_distance: float = field(default=20.0, metadata=_rng(0.0, 1e9))
+    position_scale: float = 0.02  # network input scales
+    velocity_scale: float = 0.02
+    gyro_scale: float = 1.0
+    # the gyro's 3 inputs: "rate" (body angular velocity, rad/s) or "gravity"
+    # (the unit down direction in body axes: roll and pitch), DESIGN.md §2.6
+    gyro: str = "rate"
+    # end a training flight at its heading failure (cheaper); off, as the paper:
+    # the flight goes on, so a failure's mean f (eq. 13) covers the rest of it
+    abort_heading_failures: bool = False
+    # end a flight when its closest path point is the path's last point: the
+    # path is done, and flying on would add the distance to that end point to
+    # the mean distance and to eq. 12 (docs/model.md); false: the fixed period
+    end_at_path_end: bool = True
+    # what the optimizer minimises: "paper" (eq. 12 in the groups of eq. 13) or
+    # "distance" (mean distance to the path - completion_weight x completion,
+    # blow-ups still + penalty_blowup): the paper's groups put almost every
+    # early controller in one flat group; this one ranks them by how close
+    # they fly (RESULTS.md, third session)
+    objective: str = "paper"
+    completion_weight: float = field(default=1000.0, metadata=_rng(0.0, 1e9))  # m
+    path_glide_ratio: float = field(default=6.0, metadata=_rng(0.0, 1e3))
+    random_difficulty: float = field(default=0.5, metadata=_rng(0.0, 1.0))
+
+
+@dataclass
+class Config:
+    genome: GenomeRanges = field(default_factory=GenomeRanges)
+    servo: ServoConfig = field(default_factory=ServoConfig)
+    aero: AeroConfig = field(default_factory=AeroConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    fitness: FitnessConfig = field(default_factory=FitnessConfig)
+    ga: GAConfig = field(default_factory=GAConfig)
+    stage2: Stage2Config = field(default_factory=Stage2Config)
+    stage1: Stage1Config = field(default_factory=Stage1Config)
+
+    # ------------------------------------------------------------------ I/O
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for sec in dataclasses.fields(self):
+            section = getattr(self, sec.name)
+            out[sec.name] = {
+                f.name: _to_plain(getattr(section, f.name)) for f in dataclasses.fields(section)
+            }
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "config") -> Config:
+        cfg = cls()
+        if not isinstance(data, dict):
+            raise ConfigError(f"{where}: expected a table of sections, got {type(data).__name__}")
+        for name, values in data.items():
+            if name not in _sections(cfg):
+                raise ConfigError(f"{where}: unknown section {name!r} (known: "
+                                  f"{', '.join(_sections(cfg))})")
+            if not isinstance(values, dict):
+                raise ConfigError(f"{where}: section {name!r} must be a table")
+            for key, value in values.items():
+                cfg.set(f"{name}.{key}", value)
+        cfg.validate()
+        return cfg
+
+    @classmethod
+    def load(cls, path: str | Path) -> Config:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as e:
+            raise ConfigError(f"cannot read config {p}: {e.strerror or e}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"config {p} is not UTF-8 text") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"config {p} is not valid TOML: {e}") from None
+        return cls.from_dict(data, where=str(p))
+
+    def dumps(self) -> str:
+        import tomli_w
+
+        return tomli_w.dumps(self.to_dict())
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(self.dumps())
+
+    # ------------------------------------------------------------ overrides
+    def set(self, key: str, value: Any) -> None:
+        """Set `section.name` to `value` (a string is parsed as TOML, else taken as is)."""
+        section_name, _, name = key.partition(".")
+        if not name or section_name not in _sections(self):
+            raise ConfigError(f"unknown config key {key!r} (expected section.name, sections: "
+                              f"{', '.join(_sections(self))})")
+        section = getattr(self, section_name)
+        fields = {f.name: f for f in dataclasses.fields(section)}
+        if name not in fields:
+            raise ConfigError(f"unknown config key {key!r} (known in {section_name}: "
+                              f"{', '.join(fields)})")
+        current = getattr(section, name)
+        if isinstance(value, str) and not isinstance(current, str):
+            value = _parse_value(key, value)
+        setattr(section, name, _coerce(key, current, value, fields[name]))
+
+    def apply_overrides(self, items: list[str]) -> None:
+        for item in items:
+            key, eq, value = item.partition("=")
+            if not eq:
+                raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
+            self.set(key.strip(), value.strip())
+        self.validate()
+
+    def changes(self, items: list[str]) -> list[tuple[str, str, Any]]:
+        """(item, key, current value) for each `--set` item that would change this
+        config; items that repeat its values are left out (a resumed run's command
+        line may repeat the settings it was started with). Bad items raise as in
+        `apply_overrides`."""
+        out = []
+        for item in items:
+            trial = Config.from_dict(self.to_dict())
+            trial.apply_overrides([item])
+            if trial.to_dict() != self.to_dict():
+                key = item.partition("=")[0].strip()
+                section, _, name = key.partition(".")
+                out.append((item, key, getattr(getattr(self, section), name)))
+        return out
+
+    def validate(self) -> None:
+        g = self.ga
+        total = g.copy + g.crossover + g.graft + g.random
+        if abs(total - 1.0) > 1e-6:
+            raise ConfigError(f"ga.copy + ga.crossover + ga.graft + ga.random = {total:g}, "
+                              "expected 1")
+        for name, pts in (("ga", g.crossover_points), ("stage2", self.stage2.crossover_points)):
+            lo, hi = pts
+            if not 1 <= lo <= hi:
+                raise ConfigError(f"{name}.crossover_points = {list(pts)}: expected "
+                                  "[lo, hi] with 1 <= lo <= hi")
+        if self.stage2.optimizer not in ("ga", "cmaes"):
+            raise ConfigError(f"stage2.optimizer = {self.stage2.optimizer!r}: expected "
+                              "'ga' or 'cmaes'")
+        if self.stage2.objective not in ("paper", "distance"):
+            raise ConfigError(f"stage2.objective = {self.stage2.objective!r}: expected "
+                              "'paper' or 'distance'")
+        if self.stage2.gyro not in ("rate", "gravity"):
+            raise ConfigError(f"stage2.gyro = {self.stage2.gyro!r}: expected 'rate' or "
+                              "'gravity'")
+        for name in ("body_radius", "body_length", "segments", "segment_length", "psi", "theta",
+                     "cycle", "control_points", "tail_radius", "tail_bend", "tail_twist",
+                     "tail_spread"):
+            lo, hi = getattr(self.genome, name)
+            if lo > hi:
+                raise ConfigError(f"genome.{name} = [{lo}, {hi}]: lower bound above upper")
+        if self.genome.segments[0] < 1:
+            raise ConfigError("genome.segments: a wing needs at least 1 segment")
+        if self.genome.control_points[0] < 1:
+            raise ConfigError("genome.control_points: at least 1 control point")
+        ratio = self.sim.control_dt / self.sim.substep
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ConfigError(f"sim.control_dt / sim.substep = {ratio:g}: expected a whole "
+                              "number of substeps")
+
+
+def _sections(cfg: Config) -> list[str]:
+    return [f.name for f in dataclasses.fields(cfg)]
+
+
+def _to_plain(v: Any) -> Any:
+    return list(v) if isinstance(v, tuple) else v
+
+
+def _parse_value(key: str, text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word; type checks below will judge it
+
+
+def _coerce(key: str, current: Any, value: Any, f: dataclasses.Field) -> Any:
+    def bad(expected: str) -> ConfigError:
+        return ConfigError(f"{key} = {value!r}: expected {expected}")
+
+    if isinstance(current, str):
+        if not isinstance(value, str):
+            raise bad("a string")
+        return value
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
+    if isinstance(current, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise bad("an integer")
+        out: Any = value
+    elif isinstance(current, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise bad("a number")
+        out = float(value)
+        if not math.isfinite(out):
+            raise bad("a finite number")
+    elif isinstance(current, tuple):
+        if not isinstance(value, list | tuple) or len(value) != len(current):
+            raise bad(f"a list of {len(current)} numbers")
+        items = []
+        for cur, v in zip(current, value, strict=True):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise bad(f"a list of {len(current)} numbers")
+            items.append(int(v) if isinstance(cur, int) and float(v).is_integer() else float(v))
+            if isinstance(cur, int) and not float(v).is_integer():
+                raise bad(f"a list of {len(current)} integers")
+        return tuple(items)
+    else:
+        raise bad(type(current).__name__)
+    rng = f.metadata.get("range")
+    if rng is not None and not (rng[0] <= out <= rng[1]):
+        raise ConfigError(f"{key} = {value!r}: expected a value in [{rng[0]:g}, {rng[1]:g}]")
+    return out

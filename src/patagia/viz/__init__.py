@@ -1,0 +1,1 @@
+"""Views of flights and runs: offscreen video and stills, figures, the web viewer."""

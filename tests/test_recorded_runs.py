@@ -1,0 +1,81 @@
+"""The examples fly, and small runs evolve, exactly as recorded before the
+package was re-laid-out (tests/data, made by the commands below at 98a187b on
+the 2-core AMD EPYC): a redesign changes where code lives, not what it computes.
+A change meant to alter the physics or the search records these again."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from patagia import cli
+
+ROOT = Path(__file__).parent.parent
+DATA = Path(__file__).parent / "data"
+EX = ROOT / "examples"
+SLOW = ["--set", "stage2.gyro=gravity", "--set", "stage2.hidden_ratio=0.14",
+        "--set", "sim.speed=26.5", "--set", "stage2.path_glide_ratio=5",
+        "--set", "stage2.target_time=3.25"]
+ROLL = ["--set", "stage2.gyro=gravity", "--set", "stage2.hidden_ratio=0.14",
+        "--set", "sim.speed=34", "--set", "stage2.path_glide_ratio=5",
+        "--set", "stage2.target_time=5"]
+GENOMES = ["glider", "glider_aileron", "energy_seed3", "energy_roll_seed1", "energy_slow_seed1"]
+
+FLIGHTS = {f"{g}.json": [str(EX / f"{g}.json")] for g in GENOMES}
+FLIGHTS |= {f"{g}_100s.json": [str(EX / f"{g}.json"), "--seconds", "100"] for g in GENOMES}
+ROLL_BRAIN = [str(EX / "energy_roll_seed1.json"), "--brain",
+              str(EX / "energy_roll_seed1_course_law.json")]
+SLOW_BRAIN = [str(EX / "energy_slow_seed1.json"), "--brain",
+              str(EX / "energy_slow_seed1_course_law.json")]
+FLIGHTS |= {
+    "energy_roll_seed1_course_law.json": [*ROLL_BRAIN, "--path", "course", "--seconds", "120",
+                                          *ROLL],
+    "energy_slow_seed1_course_law.json": [*SLOW_BRAIN, "--path", "course", "--seconds", "120",
+                                          *SLOW],
+}
+FLIGHTS |= {f"energy_slow_seed1_course_law_{p}.json": [*SLOW_BRAIN, "--path", p, "--seconds",
+                                                       "60", *SLOW]
+            for p in ("left", "zigzag")}
+
+
+@pytest.mark.parametrize("name", sorted(FLIGHTS))
+def test_example_flies_exactly_as_recorded(name, capsys):
+    assert cli.main(["simulate", *FLIGHTS[name], "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == json.loads((DATA / "flights" / name).read_text())
+
+
+GLIDER = str(EX / "glider.json")
+RUNS = {
+    "history_stage2_ga_left_seed3.csv": [
+        "train", "--creature", GLIDER, "--path", "left", "--seed", "3",
+        "--set", "stage2.population=12", "--set", "stage2.generations=4",
+        "--set", "stage2.steps=200"],
+    "history_stage2_cmaes_left_seed3.csv": [
+        "train", "--creature", GLIDER, "--path", "left", "--seed", "3", "--optimizer", "cmaes",
+        "--set", "stage2.population=12", "--set", "stage2.generations=4",
+        "--set", "stage2.steps=200"],
+    "history_stage2_random2_distance_seed5.csv": [
+        "train", "--creature", GLIDER, "--paths", "random:2", "--seed", "5",
+        "--set", "stage2.population=8", "--set", "stage2.generations=3",
+        "--set", "stage2.steps=200", "--set", "stage2.objective=distance"],
+    "history_stage1_seed4.csv": [
+        "evolve", "--seed", "4", "--set", "ga.population=12", "--set", "ga.generations=3",
+        "--set", "fitness.steps=100"],
+}
+
+
+def _without_seconds(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(f)]
+
+
+@pytest.mark.parametrize("name", sorted(RUNS))
+def test_small_run_evolves_exactly_as_recorded(name, tmp_path):
+    if "cmaes" in name:
+        pytest.importorskip("cma")
+    out = tmp_path / "run"
+    assert cli.main([*RUNS[name], "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    assert _without_seconds(out / "history.csv") == _without_seconds(DATA / name)
