@@ -9,9 +9,9 @@ how the lookahead |v| * tau sets the difficulty: the rule cuts corners by about
 R (1 - cos(L / R)) on a turn of radius R, with L = |v| * tau, at steady state
 (`--check`: within 2% at the 0.05 s control step, 0.4% at 0.01 s).
 
-    python benchmarks/pursuit_floor.py --paths course left s-curve \
+    python experiments/pursuit_floor.py --paths course left s-curve \
         --speeds 27 35.7 37.5 --taus 2 3 3.5 4 5 --glide-ratio 5
-    python benchmarks/pursuit_floor.py --check    # a long circle against the closed form
+    python experiments/pursuit_floor.py --check    # a long circle against the closed form
 """
 
 from __future__ import annotations

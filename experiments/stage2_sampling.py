@@ -1,7 +1,7 @@
 """How random stage-2 networks fly the course: 40 weight vectors drawn with given
 per-layer spreads, flown 130 s each; counts heading failures and ground hits.
 
-    python benchmarks/stage2_sampling.py --gyro gravity --hidden-ratio 0.1 \
+    python experiments/stage2_sampling.py --gyro gravity --hidden-ratio 0.1 \
         --w1 1.0 --w2 1.0 [--twist-deg 30 --bend-deg 30] [--speed 50]
 """
 

@@ -31,9 +31,9 @@ every start in one flat group, on which the searches of RESULTS.md found nothing
 The course of RESULTS.md (fourth session), a curriculum of two searches; the
 target 5 s ahead (`stage2.target_time`) instead of 1 s damps the weave:
 
-    python benchmarks/stage2_law.py --out /tmp/law_left --path left --glide-ratio 5 \
+    python experiments/stage2_law.py --out /tmp/law_left --path left --glide-ratio 5 \
         --generations 40 --set stage2.target_time=5
-    python benchmarks/stage2_law.py --out /tmp/law_course --path course --glide-ratio 5 \
+    python experiments/stage2_law.py --out /tmp/law_course --path course --glide-ratio 5 \
         --generations 40 --start /tmp/law_left/law.npy --sigma 0.3 --set stage2.target_time=5
 """
 

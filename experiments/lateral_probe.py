@@ -5,8 +5,8 @@ after a roll at the start). A spirally stable creature settles
 in a steady gentle turn; an unstable one rolls further and further until it
 dives. Stage 1 never sees this: its flights are mirror-symmetric.
 
-    python benchmarks/lateral_probe.py examples/glider_aileron.json --speed 27
-    python benchmarks/lateral_probe.py /work/s1runs/energy_seed1 --speed 35
+    python experiments/lateral_probe.py examples/glider_aileron.json --speed 27
+    python experiments/lateral_probe.py /work/s1runs/energy_seed1 --speed 35
 
 The twist is held by a network whose only weights are a bias unit and the
 tail-twist output (`patagia simulate --brain` flies the same network).

@@ -2,7 +2,7 @@
 `sim.substep` values, against the finest (issue 3: the time of a stage-1 run is
 bound by the substep).
 
-    .venv/bin/python benchmarks/substep_convergence.py \
+    .venv/bin/python experiments/substep_convergence.py \
         --bests RUN [RUN ...] --populations RUN [RUN ...] [--random 200]
 
 - `--bests`: each stage-1 run's final best, flown `--seconds` (100) under its

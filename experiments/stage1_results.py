@@ -1,7 +1,7 @@
 """Stage-1 results table: evolve several seeds with the paper's fitness (eq. 11)
 and with the energy-holding option, then fly each final best for 100 s.
 
-    python benchmarks/stage1_results.py --out /tmp/s1res --seeds 1 2 3 \
+    python experiments/stage1_results.py --out /tmp/s1res --seeds 1 2 3 \
         --population 200 --generations 100 --steps 500
 
 Writes one JSON line per run to OUT/results.jsonl and prints a markdown table.

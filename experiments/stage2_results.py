@@ -4,16 +4,16 @@ Three studies, each a set of `patagia train` runs into OUT, then flights of the
 best controller with `patagia simulate --brain ... --path ... --json`:
 
     # one run on a path, flown on it
-    python benchmarks/stage2_results.py course --out /tmp/s2res --seed 1 \
+    python experiments/stage2_results.py course --out /tmp/s2res --seed 1 \
         --optimizer cmaes --population 24 --generations 60 -- --set stage2.gyro=gravity
 
     # GA against CMA-ES at equal evaluations (population x generations), 3 seeds
-    python benchmarks/stage2_results.py compare --out /tmp/s2res --seeds 1 2 3 \
+    python experiments/stage2_results.py compare --out /tmp/s2res --seeds 1 2 3 \
         --population 24 --generations 20
 
     # trained on K fresh random paths per generation, flown on 5 held-out random
     # paths and on the course
-    python benchmarks/stage2_results.py random --out /tmp/s2res --k 3 --seed 1 \
+    python experiments/stage2_results.py random --out /tmp/s2res --k 3 --seed 1 \
         --population 24 --generations 40
 
 Arguments after `--` go to every `patagia train` (e.g. `--set` overrides).
