@@ -1,4 +1,4 @@
-"""Lateral stability probe (RESULTS.md, fifth session): fly a creature on its
+"""Lateral stability probe (RESULTS.md, stage 1): fly a creature on its
 own gait with the tail twist held at a small constant angle, no path feedback,
 and print its bank, yaw and sink over time (or, with --twist 0 --roll-rate R,
 after a roll at the start). A spirally stable creature settles

@@ -5,7 +5,7 @@ and with the energy-holding option, then fly each final best for 100 s.
         --population 200 --generations 100 --steps 500
 
 Writes one JSON line per run to OUT/results.jsonl and prints a markdown table.
-A run folder left part-way (the session ended, the job was killed) is resumed,
+A run folder left part-way (the job was stopped or killed) is resumed,
 not restarted; its wall time is the sum of its generations' seconds.
 """
 
@@ -45,7 +45,7 @@ def run_one(out: Path, variant: str, seed: int, population: int, generations: in
                 *VARIANTS[variant])
     with open(run / "history.csv") as f:
         rows = list(csv.DictReader(f))
-    # the generations' own seconds add up across resumed sessions
+    # the generations' own seconds add up across resumes
     wall = sum(float(r["seconds"]) for r in rows) if rows else time.time() - t0
     first_aloft = next((int(r["generation"]) for r in rows if int(r["aloft"]) > 0), None)
     flight = json.loads(patagia("simulate", str(run), "--seconds", "100", "--json").stdout)

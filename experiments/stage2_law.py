@@ -28,7 +28,7 @@ The search minimises `stage2.objective = "distance"` (mean distance to the
 path minus 1000 x completion): eq. 12-13 with their group penalties put almost
 every start in one flat group, on which the searches of RESULTS.md found nothing.
 
-The course of RESULTS.md (fourth session), a curriculum of two searches; the
+The hand-made glider's course brain (README, RESULTS.md), two searches; the
 target 5 s ahead (`stage2.target_time`) instead of 1 s damps the weave:
 
     python experiments/stage2_law.py --out /tmp/law_left --path left --glide-ratio 5 \

@@ -182,7 +182,7 @@ class Stage2Config:
     # "distance" (mean distance to the path - completion_weight x completion,
     # blow-ups still + penalty_blowup): the paper's groups put almost every
     # early controller in one flat group; this one ranks them by how close
-    # they fly (RESULTS.md, third session)
+    # they fly (docs/model.md, Stage 2)
     objective: str = "paper"
     completion_weight: float = field(default=1000.0, metadata=_rng(0.0, 1e9))  # m
     path_glide_ratio: float = field(default=6.0, metadata=_rng(0.0, 1e3))
