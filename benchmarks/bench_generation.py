@@ -21,7 +21,7 @@ from patagia.model.config import Config
 from patagia.model.genome import random_genome
 from patagia.sim.develop import develop
 from patagia.sim.evaluate import LocalEvaluator
-from patagia.stages.stage1 import _evaluate, seed_population
+from patagia.stages.stage1 import evaluate_genomes, seed_population
 
 
 class PartByPart:
@@ -59,7 +59,7 @@ def main() -> None:
     for _ in range(args.repeats):
         for name, ev in (("part_by_part", plain), ("pipelined", piped)):
             t = time.perf_counter()
-            recs = _evaluate(ev, genomes, None, cfg, chunk, lambda n: None)
+            recs = evaluate_genomes(ev, genomes, None, cfg, chunk, lambda n: None)
             times[name].append(round(time.perf_counter() - t, 2))
             fitness[name] = [r["fitness"] for r in recs]
     assert fitness["pipelined"] == fitness["part_by_part"], "the pipeline changed a result"

@@ -30,10 +30,10 @@ def attitude(quat: np.ndarray) -> tuple[float, float, float]:
 
 
 def main() -> None:
-    from patagia.cli.main import load_creature_genome
     from patagia.model.config import Config
     from patagia.model.paths import resolve
-    from patagia.stages.stage2 import PathEvaluator
+    from patagia.runs import load_creature_genome
+    from patagia.sim.evaluate import PathEvaluator
 
     ap = argparse.ArgumentParser()
     ap.add_argument("creature", help="genome JSON file or stage-1 run folder")

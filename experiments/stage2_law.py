@@ -129,11 +129,11 @@ def tail_motion(flights: list, per_candidate: int) -> np.ndarray:
 def main() -> None:
     import cma
 
-    from patagia.cli.main import load_creature_genome
     from patagia.model.brain import Brain
     from patagia.model.config import Config
-    from patagia.model.paths import resolve
-    from patagia.stages.stage2 import Evaluation, PathEvaluator, generation_paths, parse_paths_spec
+    from patagia.model.paths import generation_paths, parse_paths_spec, resolve
+    from patagia.runs import load_creature_genome
+    from patagia.sim.evaluate import Evaluation, PathEvaluator
     from patagia.stages.stage2 import objective as stage2_objective
 
     ap = argparse.ArgumentParser()

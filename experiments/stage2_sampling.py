@@ -17,7 +17,7 @@ import numpy as np
 from patagia.model.config import Config
 from patagia.model.genome import Genome
 from patagia.model.paths import resolve
-from patagia.stages.stage2 import PathEvaluator
+from patagia.sim.evaluate import PathEvaluator
 
 
 def main() -> None:

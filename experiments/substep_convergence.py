@@ -28,7 +28,7 @@ import numpy as np
 from patagia.model.config import Config
 from patagia.model.genome import Genome, random_genome
 from patagia.sim.evaluate import LocalEvaluator
-from patagia.stages.stage1 import _evaluate, needs_recording, seed_population
+from patagia.stages.stage1 import evaluate_genomes, needs_recording, seed_population
 
 SUBSTEPS = (0.0025, 0.005, 0.01, 0.0125, 0.025)
 
@@ -61,7 +61,7 @@ def bests(runs: list[str], substeps: list[float], seconds: float, workers: int) 
 def ga_fitness(genomes: list[Genome], cfg: Config, workers: int) -> tuple[np.ndarray, list[str]]:
     """Stage-1 fitness and end of each genome, scored as evolve scores them."""
     ev = LocalEvaluator(cfg, workers, record=needs_recording(cfg))
-    recs = _evaluate(ev, genomes, None, cfg, max(8, 8 * workers), lambda n: None)
+    recs = evaluate_genomes(ev, genomes, None, cfg, max(8, 8 * workers), lambda n: None)
     return np.array([r["fitness"] for r in recs]), [r["end_reason"] for r in recs]
 
 

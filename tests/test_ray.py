@@ -25,9 +25,9 @@ from patagia.model.config import Config  # noqa: E402
 from patagia.model.genome import random_genome  # noqa: E402
 from patagia.model.paths import builtin, random_path  # noqa: E402
 from patagia.sim import ray_backend  # noqa: E402
+from patagia.sim.evaluate import PathEvaluator  # noqa: E402
 from patagia.sim.ray_backend import RayEvaluator, RayPathEvaluator  # noqa: E402
 from patagia.stages.stage1 import evolve  # noqa: E402
-from patagia.stages.stage2 import PathEvaluator  # noqa: E402
 
 pytestmark = pytest.mark.slow
 

@@ -31,8 +31,8 @@ from patagia.runs import load_brain
 from patagia.sim import pyloop
 from patagia.sim.develop import develop
 from patagia.sim.episode import core_brain, core_path, episode_settings, fly
+from patagia.sim.evaluate import PathEvaluator
 from patagia.stages.stage2 import (
-    PathEvaluator,
     n_point_crossover,
     next_check_time,
     vector_variation,

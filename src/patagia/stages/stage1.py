@@ -265,8 +265,11 @@ class _Progress:
 
 
 # -------------------------------------------------------------------- driver
-def _evaluate(evaluator: Evaluator, genomes: list[Genome], threshold: float | None,
-              cfg: Config, chunk: int, report: Callable[[int], None]) -> list[dict[str, Any]]:
+def evaluate_genomes(evaluator: Evaluator, genomes: list[Genome], threshold: float | None,
+                     cfg: Config, chunk: int,
+                     report: Callable[[int], None]) -> list[dict[str, Any]]:
+    """The checkpoint record (`score`) of each genome, flown `chunk` at a time;
+    `report(n)` after each chunk."""
     parts = [genomes[k:k + chunk] for k in range(0, len(genomes), chunk)]
     pipelined = getattr(evaluator, "evaluate_parts", None)  # LocalEvaluator's
     flown = pipelined(parts, threshold) if pipelined else \
@@ -376,7 +379,7 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
             t0 = time.perf_counter()
             population = init + [random_genome(rng, cfg.genome)
                                  for _ in range(size - len(init))]
-            records = _evaluate(evaluator, population, None, cfg, chunk,
+            records = evaluate_genomes(evaluator, population, None, cfg, chunk,
                                 lambda n: bar.advance(n, 0))
             evaluations += len(population)
             state = Generation(0, population, records)
@@ -391,7 +394,7 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
             # elites are unchanged and flights deterministic: they keep their records
             kept = [dict(state.records[p[0]]) for p in off.parents[:n_el]]
             threshold = cull_threshold(state.least_eq11, cfg)
-            fresh = _evaluate(evaluator, off.population[n_el:], threshold, cfg, chunk,
+            fresh = evaluate_genomes(evaluator, off.population[n_el:], threshold, cfg, chunk,
                               lambda n, g=number: bar.advance(n, g))
             evaluations += len(fresh)
             state = Generation(number, off.population, kept + fresh)
