@@ -27,16 +27,16 @@ GENOMES = ["glider", "glider_aileron", "energy_seed3", "energy_roll_seed1", "ene
 FLIGHTS = {f"{g}.json": [str(EX / f"{g}.json")] for g in GENOMES}
 FLIGHTS |= {f"{g}_100s.json": [str(EX / f"{g}.json"), "--seconds", "100"] for g in GENOMES}
 ROLL_BRAIN = [str(EX / "energy_roll_seed1.json"), "--brain",
-              str(EX / "energy_roll_seed1_course_law.json")]
+              str(EX / "energy_roll_seed1_course_brain.json")]
 SLOW_BRAIN = [str(EX / "energy_slow_seed1.json"), "--brain",
-              str(EX / "energy_slow_seed1_course_law.json")]
+              str(EX / "energy_slow_seed1_course_brain.json")]
 FLIGHTS |= {
-    "energy_roll_seed1_course_law.json": [*ROLL_BRAIN, "--path", "course", "--seconds", "120",
+    "energy_roll_seed1_course_brain.json": [*ROLL_BRAIN, "--path", "course", "--seconds", "120",
                                           *ROLL],
-    "energy_slow_seed1_course_law.json": [*SLOW_BRAIN, "--path", "course", "--seconds", "120",
+    "energy_slow_seed1_course_brain.json": [*SLOW_BRAIN, "--path", "course", "--seconds", "120",
                                           *SLOW],
 }
-FLIGHTS |= {f"energy_slow_seed1_course_law_{p}.json": [*SLOW_BRAIN, "--path", p, "--seconds",
+FLIGHTS |= {f"energy_slow_seed1_course_brain_{p}.json": [*SLOW_BRAIN, "--path", p, "--seconds",
                                                        "60", *SLOW]
             for p in ("left", "zigzag")}
 
