@@ -12,21 +12,23 @@ import numpy as np
 import pytest
 
 from patagia import _core
-from patagia.brain import Layout
-from patagia.config import Config
-from patagia.develop import develop
-from patagia.episode import (
+from patagia.model.brain import Layout
+from patagia.model.config import Config
+from patagia.model.genome import random_genome
+from patagia.model.paths import builtin
+from patagia.sim.develop import develop
+from patagia.sim.episode import (
     END_REASONS,
     FIELDS,
     GROUPS,
     Result,
     aero_params,
+    core_brain,
+    core_path,
     episode_settings,
     fly,
     unset_fields,
 )
-from patagia.genome import random_genome
-from patagia.paths import builtin
 
 
 @pytest.fixture(scope="module")
@@ -95,8 +97,8 @@ def test_results_cross_process_boundaries_as_plain_data(creature):
     lay = Layout.for_genome(creature.genome, 0.3)
     w = np.random.default_rng(1).normal(0.0, 0.3, lay.n_weights)
     s = episode_settings(cfg, steps=30, record=True)
-    for r in fly([creature], s) + fly([creature], s, 1, [lay.core(w)],
-                                      [builtin("left").core(cfg.sim.altitude)]):
+    for r in fly([creature], s) + fly([creature], s, 1, [core_brain(lay, w)],
+                                      [core_path(builtin("left"), cfg)]):
         d = r.to_dict()
         assert tuple(d) == FIELDS and _plain(d)
         assert pickle.loads(pickle.dumps(d)).keys() == d.keys()
@@ -141,8 +143,8 @@ def test_a_brain_without_its_layout_is_an_error_result(creature):
     bare = _core.Brain(lay.n_in, lay.n_hidden, lay.n_out, np.ascontiguousarray(w1),
                        np.ascontiguousarray(w2))
     other = Layout(n_dofs=lay.n_dofs - 4, n_hidden=2)
-    for brain in (bare, other.core(np.zeros(other.n_weights))):
+    for brain in (bare, core_brain(other, np.zeros(other.n_weights))):
         r = fly([creature], episode_settings(cfg, steps=5), 1, [brain],
-                [builtin("left").core(cfg.sim.altitude)])[0]
+                [core_path(builtin("left"), cfg)])[0]
         assert "brain layout does not match" in r.error
         assert (r.end_reason, r.group) == ("blowup", "blowup")
