@@ -100,6 +100,7 @@ def test_results_cross_process_boundaries_as_plain_data(creature):
     for r in fly([creature], s) + fly([creature], s, 1, [core_brain(lay, w)],
                                       [core_path(builtin("left"), cfg)]):
         d = r.to_dict()
+        assert set(FIELDS) == set(r.metrics()) | set(r.path_metrics()) | {"error", "recording"}
         assert tuple(d) == FIELDS and _plain(d)
         assert pickle.loads(pickle.dumps(d)).keys() == d.keys()
         for back in (Result.from_dict(d), pickle.loads(pickle.dumps(r))):
