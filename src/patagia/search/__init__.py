@@ -1,1 +1,3 @@
-"""Search: the paper's generational GA, generic over the individual. Knows no physics."""
+"""Search: the paper's generational GA, generic over the individual (`ga`), and
+the optimisers over real vectors behind one ask/tell interface (`optimizer`:
+`vector_ga.VectorGA`, `cmaes.CMAES`). Knows no physics."""
