@@ -157,6 +157,15 @@ class Stage2Config:
     penalty_heading: float = 1e6  # P (eq. 13)
     penalty_blowup: float = 2e6   # Q
     check_alpha: float = field(default=0.25, metadata=_rng(0.0, 1.0))  # eq. 14 α
+    # the GA's breeding (optimizer "ga"; search/ga.py), as ga.* for stage 1: the
+    # elite fraction kept, and children that copy a parent (the fitter with
+    # probability `tournament`), cross, graft or are random (these four sum to 1)
+    elite: float = field(default=0.2, metadata=_rng(0.0, 1.0))
+    copy: float = field(default=0.3, metadata=_rng(0.0, 1.0))
+    crossover: float = field(default=0.3, metadata=_rng(0.0, 1.0))
+    graft: float = field(default=0.3, metadata=_rng(0.0, 1.0))
+    random: float = field(default=0.1, metadata=_rng(0.0, 1.0))
+    tournament: float = field(default=0.9, metadata=_rng(0.5, 1.0))
     crossover_points: tuple[int, int] = (1, 4)
     mutation_rate: float = field(default=0.05, metadata=_rng(0.0, 1.0))
     mutation_scale: float = field(default=0.1, metadata=_rng(0.0, 100.0))
@@ -290,15 +299,14 @@ class Config:
         return out
 
     def validate(self) -> None:
-        g = self.ga
-        total = g.copy + g.crossover + g.graft + g.random
-        if abs(total - 1.0) > 1e-6:
-            raise ConfigError(f"ga.copy + ga.crossover + ga.graft + ga.random = {total:g}, "
-                              "expected 1")
-        for name, pts in (("ga", g.crossover_points), ("stage2", self.stage2.crossover_points)):
-            lo, hi = pts
+        for name, g in (("ga", self.ga), ("stage2", self.stage2)):
+            total = g.copy + g.crossover + g.graft + g.random
+            if abs(total - 1.0) > 1e-6:
+                raise ConfigError(f"{name}.copy + {name}.crossover + {name}.graft + "
+                                  f"{name}.random = {total:g}, expected 1")
+            lo, hi = g.crossover_points
             if not 1 <= lo <= hi:
-                raise ConfigError(f"{name}.crossover_points = {list(pts)}: expected "
+                raise ConfigError(f"{name}.crossover_points = {[lo, hi]}: expected "
                                   "[lo, hi] with 1 <= lo <= hi")
         if self.stage2.optimizer not in ("ga", "cmaes"):
             raise ConfigError(f"stage2.optimizer = {self.stage2.optimizer!r}: expected "

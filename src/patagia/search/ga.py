@@ -2,9 +2,10 @@
 individual: the top `elite` fraction is kept unchanged; every other child
 comes from a parent pair drawn by roulette wheel and is a tournament copy of
 one parent, a crossover, a graft or a random individual, then mutated.
-Higher fitness is better (stage 2 passes negated fitness). Knows nothing of
-physics; every draw comes from the one `numpy.random.Generator` passed in, so
-a generation is reproducible from `rng.bit_generator.state`."""
+Higher fitness is better (`vector_ga.VectorGA`, which minimises, passes the
+negated values). Knows nothing of physics; every draw comes from the one
+`numpy.random.Generator` passed in, so a generation is reproducible from
+`rng.bit_generator.state`."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
-from ..model.config import GAConfig
+from ..model.config import GAConfig, Stage2Config
 
 T = TypeVar("T")
 
@@ -46,9 +47,10 @@ class Breeding:
     tournament: float = 0.9  # probability that the fitter parent is copied
 
     @classmethod
-    def from_config(cls, ga: GAConfig) -> Breeding:
-        return cls(elite=ga.elite, copy=ga.copy, crossover=ga.crossover, graft=ga.graft,
-                   random=ga.random, tournament=ga.tournament)
+    def from_config(cls, section: GAConfig | Stage2Config) -> Breeding:
+        """The proportions of config section `ga` (stage 1) or `stage2`."""
+        return cls(elite=section.elite, copy=section.copy, crossover=section.crossover,
+                   graft=section.graft, random=section.random, tournament=section.tournament)
 
     def kind_probabilities(self) -> np.ndarray:
         p = np.array([self.copy, self.crossover, self.graft, self.random], dtype=float)
