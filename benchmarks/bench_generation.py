@@ -30,8 +30,8 @@ class PartByPart:
     def __init__(self, inner: LocalEvaluator) -> None:
         self.inner = inner
 
-    def evaluate(self, genomes, threshold):
-        return self.inner.evaluate(genomes, threshold)
+    def evaluate(self, cfg, flights, **settings):
+        return self.inner.evaluate(cfg, flights, **settings)
 
 
 def main() -> None:
@@ -47,7 +47,7 @@ def main() -> None:
         cfg = Config()
         rng = np.random.default_rng(1)
         genomes = [random_genome(rng, cfg.genome) for _ in range(200)]
-    piped = LocalEvaluator(cfg, workers=args.workers)
+    piped = LocalEvaluator(workers=args.workers)
     plain = PartByPart(piped)
     chunk = max(8, 8 * args.workers)  # as evolve
     t = time.perf_counter()

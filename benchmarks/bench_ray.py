@@ -28,15 +28,16 @@ from patagia.bench import cpu_model
 from patagia.model.config import Config
 from patagia.model.genome import random_genome
 from patagia.sim import ray_backend
-from patagia.sim.evaluate import LocalEvaluator
+from patagia.sim.evaluate import Flight, LocalEvaluator
 
 
-def _generation(evaluator, genomes, batch: int) -> tuple[float, list]:
+def _generation(evaluator, cfg: Config, genomes, batch: int) -> tuple[float, list]:
     """One generation as the stage-1 driver flies it: `batch` genomes per call."""
     t = time.perf_counter()
     out = []
-    for k in range(0, len(genomes), batch):
-        out += evaluator.evaluate(genomes[k:k + batch], None)
+    flights = [Flight(g) for g in genomes]
+    for k in range(0, len(flights), batch):
+        out += evaluator.evaluate(cfg, flights[k:k + batch])
     return time.perf_counter() - t, out
 
 
@@ -57,8 +58,8 @@ def main() -> None:
     cfg.set("fitness.steps", args.steps)
     rng = np.random.default_rng(0)
     genomes = [random_genome(rng, cfg.genome) for _ in range(args.population)]
-    local = LocalEvaluator(cfg, workers=2)
-    local1 = LocalEvaluator(cfg, workers=1)
+    local = LocalEvaluator(workers=2)
+    local1 = LocalEvaluator(workers=1)
 
     cluster = None
     t = time.perf_counter()
@@ -69,18 +70,18 @@ def main() -> None:
     try:
         cluster_start = time.perf_counter() - t
         t = time.perf_counter()
-        remote = ray_backend.RayEvaluator(cfg, address, chunk=args.chunk)
+        remote = ray_backend.RayEvaluator(address, chunk=args.chunk)
         connect = time.perf_counter() - t
-        cold, first = _generation(remote, genomes, remote.batch)
+        cold, first = _generation(remote, cfg, genomes, remote.batch)
         times: dict[str, list[float]] = {"local_1_thread": [], "local_2_threads": [],
                                          "ray_2_nodes": []}
         want = None
         for _ in range(args.repeats):  # interleaved, so load changes hit all alike
-            dt, want = _generation(local, genomes, max(8, 8 * 2))
+            dt, want = _generation(local, cfg, genomes, max(8, 8 * 2))
             times["local_2_threads"].append(dt)
-            dt, _ = _generation(local1, genomes, 8)
+            dt, _ = _generation(local1, cfg, genomes, 8)
             times["local_1_thread"].append(dt)
-            dt, got = _generation(remote, genomes, remote.batch)
+            dt, got = _generation(remote, cfg, genomes, remote.batch)
             times["ray_2_nodes"].append(dt)
             assert [r.metrics() for r in got] == [r.metrics() for r in want], \
                 "Ray results differ from local ones"

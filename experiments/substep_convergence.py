@@ -27,8 +27,8 @@ import numpy as np
 
 from patagia.model.config import Config
 from patagia.model.genome import Genome, random_genome
-from patagia.sim.evaluate import LocalEvaluator
-from patagia.stages.stage1 import evaluate_genomes, needs_recording, seed_population
+from patagia.sim.evaluate import Flight, LocalEvaluator
+from patagia.stages.stage1 import evaluate_genomes, seed_population
 
 SUBSTEPS = (0.0025, 0.005, 0.01, 0.0125, 0.025)
 
@@ -49,7 +49,7 @@ def bests(runs: list[str], substeps: list[float], seconds: float, workers: int) 
         for h in substeps:
             c = at(cfg, h)
             steps = round(seconds / c.sim.control_dt)
-            r = LocalEvaluator(c, workers, steps=steps).evaluate([genome], None)[0]
+            r = LocalEvaluator(workers).evaluate(c, [Flight(genome)], steps=steps)[0]
             rows.append({"run": run, "substep": h, "end": r.end_reason,
                          "time_aloft": round(r.time_aloft, 1),
                          "mean_speed": round(r.mean_speed, 2),
@@ -60,7 +60,7 @@ def bests(runs: list[str], substeps: list[float], seconds: float, workers: int) 
 
 def ga_fitness(genomes: list[Genome], cfg: Config, workers: int) -> tuple[np.ndarray, list[str]]:
     """Stage-1 fitness and end of each genome, scored as evolve scores them."""
-    ev = LocalEvaluator(cfg, workers, record=needs_recording(cfg))
+    ev = LocalEvaluator(workers)
     recs = evaluate_genomes(ev, genomes, None, cfg, max(8, 8 * workers), lambda n: None)
     return np.array([r["fitness"] for r in recs]), [r["end_reason"] for r in recs]
 

@@ -1,6 +1,7 @@
-"""The Ray evaluators on a real two-node Ray cluster started on this machine:
-the same run as on local threads, in stage 1 and stage 2, and a worker killed
-(SIGKILL) in the middle of a generation changes nothing but the time taken."""
+"""The Ray evaluator on a real two-node Ray cluster started on this machine:
+the same results as local threads for either stage's flights, the same run in
+stage 1 and stage 2, and a worker killed (SIGKILL) in the middle of a
+generation changes nothing but the time taken."""
 
 from __future__ import annotations
 
@@ -25,8 +26,8 @@ from patagia.model.config import Config  # noqa: E402
 from patagia.model.genome import random_genome  # noqa: E402
 from patagia.model.paths import builtin, random_path  # noqa: E402
 from patagia.sim import ray_backend  # noqa: E402
-from patagia.sim.evaluate import PathEvaluator  # noqa: E402
-from patagia.sim.ray_backend import RayEvaluator, RayPathEvaluator  # noqa: E402
+from patagia.sim.evaluate import Flight, LocalEvaluator, PathEvaluator  # noqa: E402
+from patagia.sim.ray_backend import RayEvaluator  # noqa: E402
 from patagia.stages.stage1 import evolve  # noqa: E402
 
 pytestmark = pytest.mark.slow
@@ -76,7 +77,7 @@ def test_evolve_on_ray_gives_the_history_of_local_threads(cluster: LocalCluster,
                                                         tmp_path: Path) -> None:
     cfg = _cfg(population=10, generations=3, steps=80)
     local = evolve(cfg, tmp_path / "local", seed=5, workers=2)
-    ev = RayEvaluator(cfg, cluster.address, chunk=2)
+    ev = RayEvaluator(cluster.address, chunk=2)
     assert ev.batch == 2 * 2 * 4
     on_ray = evolve(cfg, tmp_path / "ray", seed=5, evaluator=ev)
     strip = [{k: v for k, v in h.items() if k != "seconds"} for h in local.history]
@@ -89,15 +90,15 @@ def test_evolve_on_ray_gives_the_history_of_local_threads(cluster: LocalCluster,
 
 def test_ray_evaluator_returns_local_results_in_order_with_cull_and_recording(
         cluster: LocalCluster) -> None:
-    from patagia.sim.evaluate import LocalEvaluator
-
     cfg = _cfg(population=2, generations=1, steps=60)
     rng = np.random.default_rng(8)
-    genomes = [random_genome(rng, cfg.genome) for _ in range(5)]
+    flights = [Flight(random_genome(rng, cfg.genome)) for _ in range(5)]
     for threshold in (None, 250.0):
-        want = LocalEvaluator(cfg, workers=1, record=True).evaluate(genomes, threshold)
-        got = RayEvaluator(cfg, cluster.address, chunk=2, record=True).evaluate(genomes,
-                                                                                 threshold)
+        want = LocalEvaluator(workers=1).evaluate(cfg, flights, cull_threshold=threshold,
+                                                  record=True)
+        got = RayEvaluator(cluster.address, chunk=2).evaluate(cfg, flights,
+                                                              cull_threshold=threshold,
+                                                              record=True)
         assert [r.metrics() for r in got] == [r.metrics() for r in want]
         for a, b in zip(got, want, strict=True):
             assert a.recording.keys() == b.recording.keys()
@@ -106,7 +107,9 @@ def test_ray_evaluator_returns_local_results_in_order_with_cull_and_recording(
     assert {r.end_reason for r in got} >= {"culled"}, "the threshold culled nobody"
 
 
-def test_path_evaluator_on_ray_equals_trainer_evaluate(cluster: LocalCluster) -> None:
+def test_stage2_flights_on_ray_equal_local_threads(cluster: LocalCluster) -> None:
+    """Brains on paths through the one RayEvaluator: every Result field equal to
+    the local threads' (recordings included), so PathEvaluator's Evaluation too."""
     cfg = Config()
     genome = random_genome(np.random.default_rng(2), cfg.genome)
     trainer = PathEvaluator(cfg, genome, workers=2)
@@ -114,17 +117,24 @@ def test_path_evaluator_on_ray_equals_trainer_evaluate(cluster: LocalCluster) ->
     weights = [np.zeros(trainer.layout.n_weights)] + \
         [rng.normal(0.0, 0.3, trainer.layout.n_weights) for _ in range(4)]
     paths = [builtin("left"), random_path(np.random.default_rng(4), 0.7)]
-    want, _ = trainer.evaluate(weights, paths, check_time=1.0, steps=80)
-    got = RayPathEvaluator(cfg, genome, cluster.address, chunk=2, threads=4).evaluate(
-        weights, paths, check_time=1.0, steps=80)
+    want, want_results = trainer.evaluate(weights, paths, check_time=1.0, steps=80,
+                                          record=True)
+    on_ray = PathEvaluator(cfg, genome, evaluator=RayEvaluator(cluster.address, chunk=3,
+                                                               threads=4))
+    got, got_results = on_ray.evaluate(weights, paths, check_time=1.0, steps=80, record=True)
     np.testing.assert_array_equal(got.fitness, want.fitness)
     np.testing.assert_array_equal(got.completion, want.completion)
     np.testing.assert_array_equal(got.mean_distance, want.mean_distance)
     assert got.groups == want.groups
-    # and through PathEvaluator's evaluator slot
-    via, _ = PathEvaluator(cfg, genome, 1, evaluator=RayPathEvaluator(
-        cfg, genome, cluster.address)).evaluate(weights, paths, check_time=1.0, steps=80)
-    np.testing.assert_array_equal(via.fitness, want.fitness)
+    assert len(got_results) == len(weights) * len(paths)
+    for a, b in zip(got_results, want_results, strict=True):
+        da, db = a.to_dict(), b.to_dict()
+        ra, rb = da.pop("recording"), db.pop("recording")
+        assert da == db
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            np.testing.assert_array_equal(ra[k], rb[k])
+    assert len({r.path_fitness for r in want_results}) > 1  # the brains and paths matter
 
 
 def test_evolve_cli_on_ray_finishes_the_same_after_a_worker_is_killed(
@@ -143,7 +153,7 @@ def test_evolve_cli_on_ray_finishes_the_same_after_a_worker_is_killed(
     deadline = time.monotonic() + 120
     try:
         while killed is None and p.poll() is None and time.monotonic() < deadline:
-            busy = cluster.worker_pids("fly_genome_chunk")
+            busy = cluster.worker_pids("fly_chunk")
             if busy and (tmp_path / "ray" / "history.csv").exists():  # gen 1 or 2 running
                 os.kill(busy[0], signal.SIGKILL)
                 killed = busy[0]
@@ -188,8 +198,8 @@ def test_train_on_ray_gives_the_history_of_local_threads(cluster: LocalCluster,
     genome = random_genome(np.random.default_rng(6), Config().genome)
     local = train(cfg(), genome, "random:2", str(tmp_path / "local"), seed=2, workers=2,
                   progress=False)
-    on_ray = train(cfg(), genome, "random:2", str(tmp_path / "ray"), seed=2, workers=1,
-                   progress=False, ray=cluster.address)
+    on_ray = train(cfg(), genome, "random:2", str(tmp_path / "ray"), seed=2, progress=False,
+                   evaluator=RayEvaluator(cluster.address, threads=1))
     strip = [{k: v for k, v in h.items() if k != "seconds"} for h in local["history"]]
     assert [{k: v for k, v in h.items() if k != "seconds"} for h in on_ray["history"]] == strip
     assert on_ray["best_fitness"] == local["best_fitness"]

@@ -22,7 +22,7 @@ from patagia import cli, runs
 from patagia.model.config import Config
 from patagia.model.genome import Genome, random_genome
 from patagia.sim.episode import Result
-from patagia.sim.evaluate import LocalEvaluator
+from patagia.sim.evaluate import Flight, LocalEvaluator
 from patagia.stages.stage1 import HISTORY_COLUMNS, cull_threshold, energy_term, evolve
 
 TINY = ["ga.population=12", "ga.generations=4", "fitness.steps=100"]
@@ -102,8 +102,8 @@ def test_elitism_never_loses_the_best_and_the_best_is_what_it_flew(reference):
     k = max(range(12), key=lambda i: last["fitness"][i])
     assert last["population"][k] == json.loads((reference / "best.json").read_text())
     assert last["records"][k]["end_reason"] != "culled"  # so the cull cannot change it
-    flown = LocalEvaluator(tiny_config()).evaluate([Genome.from_dict(last["population"][k])],
-                                                   None)[0]
+    flown = LocalEvaluator().evaluate(tiny_config(),
+                                      [Flight(Genome.from_dict(last["population"][k]))])[0]
     assert flown.fitness == last["fitness"][k] == best[-1]
 
 
@@ -137,11 +137,11 @@ def test_cull_threshold_is_a_fifth_of_the_previous_least_fitness_when_positive(t
     class Spy(LocalEvaluator):
         thresholds: list = []
 
-        def evaluate_parts(self, parts, threshold):
-            self.thresholds.append(threshold)
-            return super().evaluate_parts(parts, threshold)
+        def evaluate_parts(self, cfg, parts, **settings):
+            self.thresholds.append(settings["cull_threshold"])
+            return super().evaluate_parts(cfg, parts, **settings)
 
-    spy = Spy(cfg, workers=2)
+    spy = Spy(workers=2)
     evolve(cfg, tmp_path / "run", seed=5, evaluator=spy)
     ckpt = json.loads((tmp_path / "run/checkpoint.prev.json").read_text())  # generation 1
     assert spy.thresholds[0] is None  # generation 0 has nobody to compare with
@@ -156,17 +156,17 @@ def test_pipelined_evaluation_equals_evaluating_part_by_part(tmp_path):
     that has no pipeline (the Ray backend's case)."""
     cfg = tiny_config(["ga.generations=3"])
     rng = np.random.default_rng(3)
-    genomes = [random_genome(rng, cfg.genome) for _ in range(7)]
-    parts = [genomes[:3], genomes[3:4], genomes[4:]]
-    ev = LocalEvaluator(cfg, workers=2)
-    piped = list(ev.evaluate_parts(parts, None))
+    flights = [Flight(random_genome(rng, cfg.genome)) for _ in range(7)]
+    parts = [flights[:3], flights[3:4], flights[4:]]
+    ev = LocalEvaluator(workers=2)
+    piped = list(ev.evaluate_parts(cfg, parts))
     assert [len(p) for p in piped] == [3, 1, 3]
     for part, got in zip(parts, piped, strict=True):
-        assert [r.metrics() for r in got] == [r.metrics() for r in ev.evaluate(part, None)]
+        assert [r.metrics() for r in got] == [r.metrics() for r in ev.evaluate(cfg, part)]
 
     class Plain:
-        def evaluate(self, genomes, threshold):
-            return ev.evaluate(genomes, threshold)
+        def evaluate(self, cfg, flights, **settings):
+            return ev.evaluate(cfg, flights, **settings)
 
     evolve(cfg, tmp_path / "piped", seed=4, evaluator=ev)
     evolve(cfg, tmp_path / "plain", seed=4, evaluator=Plain())
@@ -182,8 +182,9 @@ def test_a_genome_that_fails_to_develop_is_a_blowup_in_the_pipeline(monkeypatch)
     cfg = tiny_config()
     rng = np.random.default_rng(8)
     genomes = [random_genome(rng, cfg.genome) for _ in range(5)]
-    ev = LocalEvaluator(cfg, workers=2)
-    expected = [r.metrics() for r in ev.evaluate(genomes, None)]
+    flights = [Flight(g) for g in genomes]
+    ev = LocalEvaluator(workers=2)
+    expected = [r.metrics() for r in ev.evaluate(cfg, flights)]
     real = patagia.sim.develop.develop
 
     def refuse_the_second(genome, config=None, energy=False):
@@ -192,7 +193,7 @@ def test_a_genome_that_fails_to_develop_is_a_blowup_in_the_pipeline(monkeypatch)
         return real(genome, config, energy)
 
     monkeypatch.setattr(patagia.sim.develop, "develop", refuse_the_second)
-    got = [r for part in ev.evaluate_parts([genomes[:3], genomes[3:]], None) for r in part]
+    got = [r for part in ev.evaluate_parts(cfg, [flights[:3], flights[3:]]) for r in part]
     assert got[1].end_reason == "blowup" and got[1].fitness == 0.0
     assert got[1].error == "development failed: ValueError: mj_makeData: not enough memory"
     assert [r.metrics() for k, r in enumerate(got) if k != 1] == \

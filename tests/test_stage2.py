@@ -1,8 +1,9 @@
 """Stage 2 (DESIGN.md §2.6): the brain in the C++ episode (zero weights are
 stage 1, per-cycle sampling, tail every step), eq. 12 against a numpy oracle
-built from the recording, the groups of eq. 13, the check time of eq. 14, the
-vector GA operators, and `patagia train` / `simulate --brain` end to end
-(including kill -9 and --resume for the GA and CMA-ES)."""
+built from the recording, the groups of eq. 13, the check time of eq. 14, and
+`patagia train` / `simulate --brain` end to end (including kill -9 and
+--resume for the GA and CMA-ES, and run folders from before the optimisers'
+ask/tell). The optimisers themselves: tests/test_optimizers.py."""
 
 from __future__ import annotations
 
@@ -32,11 +33,7 @@ from patagia.sim import pyloop
 from patagia.sim.develop import develop
 from patagia.sim.episode import core_brain, core_path, episode_settings, fly
 from patagia.sim.evaluate import PathEvaluator
-from patagia.stages.stage2 import (
-    n_point_crossover,
-    next_check_time,
-    vector_variation,
-)
+from patagia.stages.stage2 import next_check_time
 
 ALT = 1000.0
 
@@ -430,53 +427,6 @@ def test_check_time_examples():
     assert next_check_time(10.0, 0, 200, 10.0, 1.0) == 10.0   # α = 1: fixed at ζ
 
 
-# ------------------------------------------------------------- operators
-@settings(max_examples=200, deadline=None)
-@given(n=st.integers(1, 60), k=st.integers(0, 80), seed=st.integers(0, 2**32 - 1))
-def test_n_point_crossover_takes_genes_from_parents_at_k_cuts(n, k, seed):
-    a, b = np.zeros(n), np.ones(n)
-    child = n_point_crossover(a, b, np.random.default_rng(seed), k)
-    assert child.shape == (n,)
-    assert np.all((child == 0) | (child == 1))
-    assert child[0] == 0.0  # starts with the first parent
-    switches = int(np.count_nonzero(np.diff(child)))
-    assert switches == (max(1, min(k, n - 1)) if n > 1 else 0)
-    # same positions for any parent values
-    rng_a, rng_b = np.random.default_rng(seed), np.random.default_rng(seed)
-    x, y = np.arange(n) * 1.0, -np.arange(n) - 1.0
-    c1 = n_point_crossover(x, y, rng_a, k)
-    mask = n_point_crossover(a, b, rng_b, k).astype(bool)
-    assert np.array_equal(c1, np.where(mask, y, x))
-
-
-def test_vector_variation_keeps_length_and_is_seeded():
-    n = 50
-    v = vector_variation(n, init_scale=0.1, rate=0.2, scale=0.5, points=(1, 4))
-    rng = np.random.default_rng(0)
-    a, b = v.random(rng), v.random(rng)
-    assert a.shape == b.shape == (n,) and 0.05 < a.std() < 0.2
-    for op in (v.crossover, v.graft):
-        for _ in range(20):
-            c = op(a, b, rng)
-            assert c.shape == (n,)
-            assert np.all((c == a) | (c == b))
-    # graft: one contiguous block of b
-    for _ in range(20):
-        idx = np.flatnonzero(v.graft(a, b, rng) != a)
-        assert len(idx) == 0 or np.array_equal(idx, np.arange(idx[0], idx[-1] + 1))
-    # crossover: 1-4 cut points
-    for _ in range(50):
-        switches = np.count_nonzero(np.diff(v.crossover(np.zeros(n), np.ones(n), rng)))
-        assert 1 <= switches <= 4
-    m = v.mutate(a, rng)
-    assert m.shape == (n,) and 0 < np.count_nonzero(m != a) < n
-    assert np.array_equal(vector_variation(n, 0.1, 0.0, 0.5, (1, 4)).mutate(a, rng), a)
-    assert np.array_equal(v.random(np.random.default_rng(5)), v.random(np.random.default_rng(5)))
-    cp = v.copy(a)
-    cp[0] += 1
-    assert cp[0] != a[0]
-
-
 def test_generation_paths():
     cfg = Config()
     assert [p.name for p in generation_paths("left", cfg, 0, 3)] == ["left"]
@@ -770,6 +720,92 @@ def test_train_ga_gives_the_same_run_whatever_the_cpus_numerical_kernels(
     assert (out / "best.json").read_text() == (ga_run / "best.json").read_text()
 
 
+# --------------------------------------- the GA's settings and old run folders
+BREEDING = {"elite": 0.5, "copy": 0.2, "crossover": 0.2, "graft": 0.5, "random": 0.1,
+            "tournament": 0.6}
+
+
+def _small(optimizer: str = "ga", generations: int = 4, **stage2) -> Config:
+    cfg = Config()
+    for key, value in (("population", 6), ("generations", generations), ("steps", 60),
+                       ("hidden_ratio", 0.2), ("optimizer", optimizer), *stage2.items()):
+        cfg.set(f"stage2.{key}", value)
+    return cfg
+
+
+def test_stage2_breeds_with_its_own_section_not_stage1s():
+    """stage2.elite ... stage2.tournament (defaults: ga.*'s) are the stage-2 GA's
+    breeding; ga.* is stage 1's alone; the four kinds must sum to 1."""
+    from patagia.search.ga import Breeding
+    from patagia.stages.stage2 import make_optimizer
+
+    cfg = Config()
+    assert Breeding.from_config(cfg.stage2) == Breeding.from_config(cfg.ga) == Breeding()
+    for key, value in BREEDING.items():
+        cfg.set(f"stage2.{key}", value)
+    cfg.set("ga.elite", 0.0)
+    opt = make_optimizer(cfg.stage2, np.zeros(4), seed=0)
+    assert opt.breeding == Breeding(**BREEDING)
+    bad = Config()
+    with pytest.raises(ValueError, match=r"stage2.copy \+ stage2.crossover \+ stage2.graft "
+                                         r"\+ stage2.random = 1.2, expected 1"):
+        bad.apply_overrides(["stage2.copy=0.5"])
+
+
+def _as_before_ask_tell(run: Path, generations: int) -> None:
+    """Make `run` look as the driver wrote it before the optimisers had ask/tell
+    and [stage2] its breeding keys: the breeding in [ga], the optimiser's state
+    at the checkpoint's top level; and let it go on to `generations`."""
+    import tomli_w
+
+    from patagia.runs import RunDir
+    from patagia.stages.stage2 import BREEDING_KEYS, STAGE, _read_toml
+
+    doc = _read_toml(run / "config.toml")
+    for key in BREEDING_KEYS:
+        doc["ga"][key] = doc["stage2"].pop(key)
+    doc["stage2"]["generations"] = generations
+    (run / "config.toml").write_text(tomli_w.dumps(doc))
+    folder = RunDir.open(run, STAGE)
+    ckpt, _ = folder.read_checkpoint(STAGE)
+    opt = ckpt["optimizer"]
+    seed = json.loads((run / "train.json").read_text())["seed"]
+    folder.write_checkpoint(STAGE, {
+        "generation": ckpt["generation"], "check_time": ckpt["check_time"],
+        "history": ckpt["history"],
+        "rng": opt.get("rng", np.random.default_rng(seed).bit_generator.state),
+        "population": opt.get("population", []), "fitness_log": opt.get("fitness_log", []),
+        "best_weights": opt["best_x"], "best_fitness": opt["best_f"],
+        "best_stale": opt["best_stale"]})
+
+
+@pytest.mark.parametrize("optimizer", ["ga", "cmaes"])
+def test_a_run_folder_from_before_ask_tell_resumes_as_it_was_started(tmp_path, creature,
+                                                                      optimizer):
+    """A run folder whose config.toml has no [stage2] breeding keys bred with
+    [ga]'s, and whose checkpoint keeps the optimiser's state at its top level:
+    resumed, it finishes as the run that never stopped."""
+    from patagia.stages.stage2 import train
+
+    def run(out: str, generations: int, resume: bool = False) -> dict:
+        return train(_small(optimizer, generations, **BREEDING), creature.genome, "straight",
+                     str(tmp_path / out), seed=2, workers=2, progress=False, resume=resume)
+
+    full = run("full", 4)
+    run("old", 2)
+    _as_before_ask_tell(tmp_path / "old", 4)
+    resumed = run("old", 4, resume=True)
+    assert _without_seconds(_history(tmp_path / "old")) == \
+        _without_seconds(_history(tmp_path / "full"))
+    assert resumed["best_fitness"] == full["best_fitness"]
+    assert (tmp_path / "old" / "best.json").read_text() == \
+        (tmp_path / "full" / "best.json").read_text()
+    if optimizer == "ga":  # and the breeding keys matter: the default ones breed another run
+        other = train(_small(optimizer, 4), creature.genome, "straight",
+                      str(tmp_path / "default"), seed=2, workers=2, progress=False)
+        assert [h["mean"] for h in other["history"]] != [h["mean"] for h in full["history"]]
+
+
 def test_train_refuses_an_existing_run_folder_unless_overwrite(genome_file, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
@@ -789,7 +825,7 @@ def test_init_starts_from_the_given_brain(tmp_path, genome_file, ga_run, optimiz
     """--init BRAIN: the GA's first individual is that brain, so generation 0's
     best is at least as good as it; CMA-ES's mean starts there; the start
     travels in train.json, so the run resumes the same."""
-    from patagia.stages.stage2 import _cmaes
+    from patagia.search.cmaes import CMAES
 
     start = Brain.load(ga_run / "best.json")
     out = tmp_path / optimizer
@@ -807,7 +843,7 @@ def test_init_starts_from_the_given_brain(tmp_path, genome_file, ga_run, optimiz
         assert gen0 <= ev.fitness[0]
     else:
         cfg = Config()
-        es = _cmaes(start.weights, cfg.stage2, 0)
+        es = CMAES(start.weights, cfg.stage2.cmaes_sigma, cfg.stage2.population, 0)
         assert np.array_equal(es.mean, start.weights)
     # a brain of another creature, or of another layout, is refused in one line
     other = tmp_path / "other.json"

@@ -8,7 +8,7 @@ from pathlib import Path
 from ..errors import UsageError
 from ..model.config import Config
 from ..runs import RunDir, RunDirError
-from ..stages.stage1 import RESUMABLE_KEYS, STAGE, evolve, needs_recording, seed_population
+from ..stages.stage1 import RESUMABLE_KEYS, STAGE, evolve, seed_population
 from .common import command_config
 
 
@@ -42,8 +42,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
         if args.ray:
             from ..sim.ray_backend import RayEvaluator
 
-            evaluator = RayEvaluator(cfg, args.ray, threads=args.workers,
-                                     record=needs_recording(cfg))
+            evaluator = RayEvaluator(args.ray, threads=args.workers)
         init = seed_population(args.init, cfg) if args.init else None
         result = evolve(cfg, out, seed=seed, workers=args.workers, resume=args.resume,
                         overwrite=args.overwrite, evaluator=evaluator, progress=not args.quiet,

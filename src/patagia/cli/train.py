@@ -43,9 +43,14 @@ def cmd_train(args: argparse.Namespace) -> int:
         genome = load_creature_genome(args.creature, cfg)
         spec = parse_paths_spec(args.paths) if args.paths else args.path
     init = load_brain(args.init, cfg) if args.init else None
+    evaluator = None
+    if args.ray:  # fly on the cluster, --workers threads per task
+        from ..sim.ray_backend import RayEvaluator
+
+        evaluator = RayEvaluator(args.ray, threads=args.workers)
     summary = train(cfg, genome, spec, args.out, seed=args.seed, workers=args.workers,
                     resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
-                    ray=args.ray, init=init)
+                    evaluator=evaluator, init=init)
     print(f"best path fitness {summary['best_fitness']:.6g} after {summary['generations']} "
           f"generations -> {args.out}/best.json")
     return 0

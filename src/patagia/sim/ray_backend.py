@@ -1,20 +1,21 @@
-"""Ray evaluators (optional extra `patagia[ray]`): the same flights as the local
-thread pool, spread over a Ray cluster in chunks, with results equal to the
-local ones and in the same order.
+"""The Ray evaluator (optional extra `patagia[ray]`): the same flights as the
+local thread pool, for either stage, spread over a Ray cluster in chunks,
+with results equal to the local ones and in the same order.
 
-Only plain data travels: genome dicts (`Genome.to_dict()`), the config dict,
-weight lists and path waypoint arrays go out; dicts of Result fields come
-back. Each task rebuilds the config, develops each genome once on the worker
-and flies its chunk there with `episode.fly` on `threads` C++ threads. Tasks
-carry `max_retries`, so the chunk of a worker (or node) that dies is run
-again elsewhere; flights are deterministic, so a retried chunk gives the same
-numbers. Ray keeps its sockets and logs under $RAY_TMPDIR/ray (default
-/tmp/ray, DESIGN.md §4 gotchas): give the same RAY_TMPDIR (or `ray start
---temp-dir`) to the cluster and to the driver so that `--ray auto` finds it."""
+Only plain data travels: the config dict, genome dicts (`Genome.to_dict()`),
+weight and path waypoint arrays go out; dicts of Result fields
+(`Result.to_dict()`) come back. Each task rebuilds the config and flies its
+chunk with a `LocalEvaluator` on `threads` C++ threads, which develops each
+creature once (and keeps the last ones, so a stage-2 creature is developed
+once per worker, not once per task). Tasks carry `max_retries`, so the chunk
+of a worker (or node) that dies is run again elsewhere; flights are
+deterministic, so a retried chunk gives the same numbers. Ray keeps its
+sockets and logs under $RAY_TMPDIR/ray (default /tmp/ray, DESIGN.md §4
+gotchas): give the same RAY_TMPDIR (or `ray start --temp-dir`) to the cluster
+and to the driver so that `--ray auto` finds it."""
 
 from __future__ import annotations
 
-import json
 import logging
 from typing import Any
 
@@ -110,111 +111,87 @@ def _threads(ray, threads: int) -> tuple[int, int]:
 
 
 # ------------------------------------------------------------ worker side
-# Module-level functions: Ray ships them by reference (module + name), so a task
+# A module-level function: Ray ships it by reference (module + name), so a task
 # carries only its arguments, never a closure over driver objects.
-def fly_genome_chunk(genomes: list[dict], config: dict, cull_threshold: float | None,
-                     steps: int | None, record: bool, threads: int) -> list[dict]:
-    """Stage 1 on a worker: develop each genome once and fly the chunk; the
-    Result fields of each flight as a plain dict, in order."""
-    from .evaluate import LocalEvaluator
+_LOCAL: dict[str, Any] = {}  # per worker process: its LocalEvaluator (keeps the last creatures)
+
+
+def fly_chunk(config: dict, genomes: list[dict], paths: list[tuple[str, np.ndarray]],
+              flights: list[tuple[int, np.ndarray | None, int | None]], settings: dict,
+              threads: int) -> list[dict]:
+    """One chunk of flights on a worker, on `threads` C++ threads: each flight is
+    (index into `genomes`, brain weights or None, index into `paths` or None);
+    `settings` are `Evaluator.evaluate`'s keywords. The Result of each flight as a
+    plain dict (`Result.to_dict`), in order."""
+    from ..model.paths import FlightPath
+    from .evaluate import Flight, LocalEvaluator
 
     cfg = Config.from_dict(config)
-    batch = [Genome.from_dict(g, cfg.genome) for g in genomes]
-    results = LocalEvaluator(cfg, workers=threads, steps=steps, record=record).evaluate(
-        batch, cull_threshold)
-    return [r.to_dict() for r in results]
-
-
-_TRAINERS: dict[str, Any] = {}  # per worker process: the last creature developed
-
-
-def fly_weight_chunk(genome: dict, config: dict, weights: list[list[float]],
-                     paths: list[tuple[str, np.ndarray]], check_time: float,
-                     steps: int | None, threads: int) -> list[dict]:
-    """Stage 2 on a worker: fly each weight vector on every path with the one
-    creature of `genome`; path fitness, group, completion and mean distance per
-    weight vector, exactly as `stage2.PathEvaluator.evaluate` gives them."""
-    from ..model.paths import FlightPath
-    from .evaluate import PathEvaluator
-
-    key = json.dumps([genome, config], sort_keys=True)
-    trainer = _TRAINERS.get(key)
-    if trainer is None:
-        cfg = Config.from_dict(config)
-        trainer = PathEvaluator(cfg, Genome.from_dict(genome, cfg.genome), threads)
-        _TRAINERS.clear()
-        _TRAINERS[key] = trainer
-    trainer.workers = threads
-    ev, _ = trainer.evaluate([np.asarray(w, dtype=np.float64) for w in weights],
-                             [FlightPath(name, np.asarray(w)) for name, w in paths], check_time,
-                             steps=steps)
-    return [{"fitness": float(ev.fitness[i]), "group": ev.groups[i],
-             "completion": float(ev.completion[i]),
-             "mean_distance": float(ev.mean_distance[i])} for i in range(len(weights))]
+    local = _LOCAL.get("evaluator")
+    if local is None:
+        local = _LOCAL["evaluator"] = LocalEvaluator(threads, keep=True)
+    local.workers = threads
+    creatures = [Genome.from_dict(g, cfg.genome) for g in genomes]
+    tracks = [FlightPath(name, w) for name, w in paths]
+    batch = [Flight(creatures[g], None if w is None else np.asarray(w, dtype=np.float64),
+                    None if p is None else tracks[p]) for g, w, p in flights]
+    return [r.to_dict() for r in local.evaluate(cfg, batch, **settings)]
 
 
 # ------------------------------------------------------------ driver side
 class RayEvaluator:
-    """Stage-1 Evaluator on a Ray cluster: `chunk` genomes per task, each task
-    flying on `threads` threads of one worker (and asking Ray for that many CPUs).
+    """The Evaluator (`sim.evaluate`) on a Ray cluster, for both stages: `chunk`
+    flights per task, each task flying on `threads` threads of one worker (and
+    asking Ray for that many CPUs).
 
-    `threads` is capped at the largest node's CPUs. `batch` is how many genomes
+    `threads` is capped at the largest node's CPUs. `batch` is how many flights
     one `evaluate` call should get to keep the whole cluster busy, with a few
     tasks per slot so that short and long flights even out (the stage-1 driver
     hands it that many at a time)."""
 
-    def __init__(self, cfg: Config, address: str, chunk: int = 4, threads: int = 1,
-                 steps: int | None = None, record: bool = False) -> None:
+    def __init__(self, address: str, chunk: int = 4, threads: int = 1) -> None:
         if chunk < 1:
-            raise RayError(f"chunk = {chunk}: expected at least 1 genome per task")
-        self.cfg, self.chunk = cfg, chunk
-        self.steps, self.record = steps, record
+            raise RayError(f"chunk = {chunk}: expected at least 1 flight per task")
+        self.chunk = chunk
         self.ray = connect(address)
         self.threads, slots = _threads(self.ray, threads)
         self._task = self.ray.remote(num_cpus=self.threads, max_retries=MAX_RETRIES,
-                                     retry_exceptions=False)(fly_genome_chunk)
+                                     retry_exceptions=False)(fly_chunk)
         self.batch = chunk * slots * 4
 
-    def evaluate(self, genomes: list[Genome], cull_threshold: float | None) -> list:
+    def evaluate(self, cfg: Config, flights: list, *, steps: int | None = None,
+                 cull_threshold: float | None = None, check_time: float = 0.0,
+                 record: bool = False) -> list:
         from .episode import Result
 
-        if not genomes:
+        if not flights:
             return []
-        config = self.ray.put(self.cfg.to_dict())
-        refs = [self._task.remote([g.to_dict() for g in part], config, cull_threshold,
-                                  self.steps, self.record, self.threads)
-                for part in _chunks(genomes, self.chunk)]
+        config = self.ray.put(cfg.to_dict())
+        settings = {"steps": steps, "cull_threshold": cull_threshold,
+                    "check_time": float(check_time), "record": record}
+        refs = [self._task.remote(config, *_plain(part), settings, self.threads)
+                for part in _chunks(flights, self.chunk)]
         # ray.get keeps the submission order whatever order the chunks finish in
         return [Result.from_dict(d) for part in self.ray.get(refs) for d in part]
 
 
-class RayPathEvaluator:
-    """Stage-2 evaluator on a Ray cluster for `stage2.PathEvaluator(evaluator=...)`:
-    `chunk` weight vectors per task, each flown on every path of the generation."""
-
-    def __init__(self, cfg: Config, genome: Genome, address: str, chunk: int = 4,
-                 threads: int = 1) -> None:
-        if chunk < 1:
-            raise RayError(f"chunk = {chunk}: expected at least 1 weight vector per task")
-        self.cfg, self.genome, self.chunk = cfg, genome, chunk
-        self.ray = connect(address)
-        self.threads, _ = _threads(self.ray, threads)
-        self._task = self.ray.remote(num_cpus=self.threads, max_retries=MAX_RETRIES,
-                                     retry_exceptions=False)(fly_weight_chunk)
-
-    def evaluate(self, weights: list[np.ndarray], paths: list, check_time: float,
-                 steps: int | None = None):
-        from .evaluate import Evaluation
-
-        genome = self.ray.put(self.genome.to_dict())
-        config = self.ray.put(self.cfg.to_dict())
-        shipped = [(p.name, np.ascontiguousarray(p.waypoints)) for p in paths]
-        refs = [self._task.remote(genome, config, [np.asarray(w, dtype=np.float64).tolist()
-                                                   for w in part],
-                                  shipped, float(check_time), steps, self.threads)
-                for part in _chunks(list(weights), self.chunk)]
-        rows = [d for part in self.ray.get(refs) for d in part]
-        return Evaluation(fitness=np.array([r["fitness"] for r in rows], dtype=np.float64),
-                          groups=[r["group"] for r in rows],
-                          completion=np.array([r["completion"] for r in rows]),
-                          mean_distance=np.array([r["mean_distance"] for r in rows]))
+def _plain(flights: list) -> tuple[list[dict], list[tuple[str, np.ndarray]], list[tuple]]:
+    """A chunk of flights as plain data: its distinct genomes (dicts), its
+    distinct paths (name, waypoints) and each flight as (genome index, weights
+    or None, path index or None)."""
+    genomes: dict[int, int] = {}
+    paths: dict[int, int] = {}
+    genome_dicts, path_data, out = [], [], []
+    for f in flights:
+        if id(f.genome) not in genomes:
+            genomes[id(f.genome)] = len(genome_dicts)
+            genome_dicts.append(f.genome.to_dict())
+        p = None
+        if f.path is not None:
+            if id(f.path) not in paths:
+                paths[id(f.path)] = len(path_data)
+                path_data.append((f.path.name, np.ascontiguousarray(f.path.waypoints)))
+            p = paths[id(f.path)]
+        w = None if f.weights is None else np.ascontiguousarray(f.weights, dtype=np.float64)
+        out.append((genomes[id(f.genome)], w, p))
+    return genome_dicts, path_data, out

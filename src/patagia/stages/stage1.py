@@ -25,7 +25,8 @@ from ..model.config import Config, ConfigError
 from ..model.genome import Genome, GenomeError, random_genome
 from ..runs import RunDir, RunDirError, write_atomic
 from ..search.ga import Breeding, Variation, n_elites, next_generation
-from ..sim.evaluate import Evaluator, LocalEvaluator
+from ..sim.evaluate import Evaluator, Flight, LocalEvaluator
+from .progress import Progress
 
 STAGE = "stage1"
 HISTORY_COLUMNS = ["generation", "best", "mean", "median", "aloft", "culled", "blowups",
@@ -166,6 +167,13 @@ def history_row(gen: Generation, seconds: float) -> dict[str, Any]:
             "seconds": round(seconds, 3)}
 
 
+def _summary(row: dict[str, Any], population: int) -> str:
+    """A finished generation as the progress output shows it."""
+    return (f"best {row['best']:.1f} mean {row['mean']:.1f} median {row['median']:.1f} "
+            f"aloft {row['aloft']}/{population} culled {row['culled']} "
+            f"blowups {row['blowups']}")
+
+
 def _checkpoint_state(gen: Generation, rng: np.random.Generator, history: list[dict],
                       evaluations: int) -> dict[str, Any]:
     return {
@@ -196,84 +204,18 @@ def _restore(doc: dict[str, Any], cfg: Config, path: Path) -> tuple[Generation, 
     return Generation(number, population, records), rng_state, history, evaluations
 
 
-# ------------------------------------------------------------------ progress
-class _Progress:
-    """A live rich progress bar on a terminal, one line per generation otherwise."""
-
-    def __init__(self, total_generations: int, total_evaluations: int, enabled: bool) -> None:
-        from rich.console import Console
-
-        self.console = Console(stderr=True)
-        self.live = enabled and self.console.is_terminal
-        self.enabled = enabled
-        self.total_generations = total_generations
-        self.t0 = time.perf_counter()
-        self.evals = 0
-        self.progress = None
-        if self.live:
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeElapsedColumn,
-                TimeRemainingColumn,
-            )
-
-            self.progress = Progress(
-                TextColumn("gen {task.fields[gen]}"), BarColumn(), MofNCompleteColumn(),
-                TextColumn("best {task.fields[best]} mean {task.fields[mean]} "
-                           "aloft {task.fields[aloft]} {task.fields[eps]} eval/s"),
-                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                console=self.console, transient=False)
-            self.task = self.progress.add_task("evolve", total=total_evaluations, gen="-",
-                                               best="-", mean="-", aloft="-", eps="-")
-
-    def __enter__(self) -> _Progress:
-        if self.progress is not None:
-            self.progress.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.progress is not None:
-            self.progress.stop()
-
-    def _eps(self) -> str:
-        dt = time.perf_counter() - self.t0
-        return f"{self.evals / dt:.1f}" if dt > 0 else "-"
-
-    def advance(self, n: int, generation: int) -> None:
-        self.evals += n
-        if self.progress is not None:
-            self.progress.update(self.task, advance=n, eps=self._eps(),
-                                 gen=f"{generation}/{self.total_generations - 1}")
-
-    def skip(self, n: int) -> None:
-        if self.progress is not None:
-            self.progress.update(self.task, advance=n)
-
-    def generation_done(self, row: dict[str, Any], n: int) -> None:
-        text = dict(best=f"{row['best']:.1f}", mean=f"{row['mean']:.1f}",
-                    aloft=f"{row['aloft']}/{n}")
-        if self.progress is not None:
-            self.progress.update(self.task, **text)
-        elif self.enabled:
-            print(f"gen {row['generation']}/{self.total_generations - 1} best {text['best']} "
-                  f"mean {text['mean']} median {row['median']:.1f} aloft {text['aloft']} "
-                  f"culled {row['culled']} blowups {row['blowups']} {row['seconds']:.1f} s "
-                  f"{self._eps()} eval/s", file=sys.stderr, flush=True)
-
-
 # -------------------------------------------------------------------- driver
 def evaluate_genomes(evaluator: Evaluator, genomes: list[Genome], threshold: float | None,
                      cfg: Config, chunk: int,
                      report: Callable[[int], None]) -> list[dict[str, Any]]:
-    """The checkpoint record (`score`) of each genome, flown `chunk` at a time;
-    `report(n)` after each chunk."""
-    parts = [genomes[k:k + chunk] for k in range(0, len(genomes), chunk)]
+    """The checkpoint record (`score`) of each genome, flown `chunk` at a time
+    (recorded when the fitness needs it); `report(n)` after each chunk."""
+    flights = [Flight(g) for g in genomes]
+    parts = [flights[k:k + chunk] for k in range(0, len(flights), chunk)]
+    how = {"cull_threshold": threshold, "record": needs_recording(cfg)}
     pipelined = getattr(evaluator, "evaluate_parts", None)  # LocalEvaluator's
-    flown = pipelined(parts, threshold) if pipelined else \
-        (evaluator.evaluate(part, threshold) for part in parts)
+    flown = pipelined(cfg, parts, **how) if pipelined else \
+        (evaluator.evaluate(cfg, part, **how) for part in parts)
     records: list[dict[str, Any]] = []
     for part, results in zip(parts, flown, strict=True):
         records += [score(r, cfg) for r in results]
@@ -358,8 +300,8 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
             write_atomic(out / "init.json", json.dumps([g.to_dict() for g in init]) + "\n")
     write_atomic(out / "config.toml", cfg.dumps())
 
-    evaluator = evaluator or LocalEvaluator(cfg, workers=workers, record=needs_recording(cfg))
-    # an evaluator may say how many genomes keep it busy (RayEvaluator.batch)
+    evaluator = evaluator or LocalEvaluator(workers)
+    # an evaluator may say how many flights keep it busy (RayEvaluator.batch)
     chunk = getattr(evaluator, "batch", None) or max(8, 8 * workers)
     elites = n_elites(size, cfg.ga.elite)
     planned = size + (total - 1) * (size - elites)
@@ -372,9 +314,10 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
         write_atomic(run.generation_path(gen.number), best.to_json() + "\n")
         run.write_history(HISTORY_COLUMNS, history)
         run.write_checkpoint(STAGE, _checkpoint_state(gen, rng, history, evaluations))
-        bar.generation_done(row, len(gen.population))
+        bar.generation_done(gen.number, _summary(row, len(gen.population)), seconds)
 
-    with _Progress(total, planned, enabled=progress) as bar:
+    done = 0 if state is None else size + state.number * (size - elites)
+    with Progress("stage 1", total, planned, enabled=progress, done=done) as bar:
         if state is None:
             t0 = time.perf_counter()
             population = init + [random_genome(rng, cfg.genome)
@@ -384,8 +327,6 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
             evaluations += len(population)
             state = Generation(0, population, records)
             commit(state, time.perf_counter() - t0)
-        else:
-            bar.skip(size + state.number * (size - elites))
         while state.number < total - 1:
             t0 = time.perf_counter()
             number = state.number + 1

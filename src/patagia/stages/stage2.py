@@ -3,69 +3,42 @@ stage-1 creature so that it follows a path (paper: Combining Controllers with
 Neural Network, Learning for Given Trajectory; DESIGN.md §2.6).
 
 Fitness is eq. 12 (lower is better) with the groups of eq. 13 and the check
-time of eq. 14; the optimizer is the paper's GA (ga.py, on weight vectors
-with 1-4 point crossover) or CMA-ES (`cma`)."""
+time of eq. 14. The driver is a config, a run folder and an evaluator in, a
+result out: each generation it asks the optimiser (`stage2.optimizer`: the
+paper's GA on weight vectors, `search.vector_ga.VectorGA`, or CMA-ES,
+`search.cmaes.CMAES`) for candidates, flies them on the generation's paths
+through the evaluator (`sim.evaluate.PathEvaluator`: local threads or Ray),
+scores them (`objective`) and tells the optimiser. Every finished generation
+is checkpointed with the optimiser's state, so `patagia train --resume`
+continues a killed run exactly."""
 
 from __future__ import annotations
 
 import json
-import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..model.brain import Brain, BrainError, Layout
-from ..model.config import Config
+from ..model.config import Config, Stage2Config
 from ..model.genome import Genome
 from ..model.paths import FlightPath, generation_paths, resolve
 from ..runs import RunDir, RunDirError, write_atomic
-from ..search import ga
-from ..sim.evaluate import Evaluation, PathEvaluator
+from ..search.cmaes import CMAES
+from ..search.ga import Breeding
+from ..search.optimizer import Optimizer, best_index
+from ..search.vector_ga import VectorGA
+from ..sim.evaluate import Evaluation, Evaluator, PathEvaluator
+from .progress import Progress
 
 STAGE = "stage2"
-DIAGONAL_CMA_ABOVE = 500  # weights: above this CMA-ES adapts only a diagonal covariance
 HISTORY_COLUMNS = ["generation", "best", "mean", "median", "survivors", "heading_failures",
                    "blowups", "check_time", "best_completion", "best_mean_distance", "seconds"]
-
-
-# ------------------------------------------------------- vector operators
-def vector_variation(n: int, init_scale: float, rate: float, scale: float,
-                     points: tuple[int, int]) -> ga.Variation[np.ndarray]:
-    """GA operators on flat weight vectors (pure; every draw from the rng passed in)."""
-
-    def random(rng: np.random.Generator) -> np.ndarray:
-        return rng.normal(0.0, init_scale, n)
-
-    def mutate(w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        mask = rng.random(n) < rate
-        return w + mask * rng.normal(0.0, scale, n)
-
-    def crossover(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return n_point_crossover(a, b, rng, int(rng.integers(points[0], points[1] + 1)))
-
-    def graft(a: np.ndarray, b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        # splice one contiguous block of b into a at the same place
-        i, j = sorted(int(x) for x in rng.integers(0, n + 1, 2))
-        out = a.copy()
-        out[i:j] = b[i:j]
-        return out
-
-    return ga.Variation(random=random, mutate=mutate, crossover=crossover, graft=graft,
-                        copy=np.copy)
-
-
-def n_point_crossover(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
-                      k: int) -> np.ndarray:
-    """Child alternating between a and b at k distinct cut points."""
-    n = len(a)
-    k = max(1, min(k, n - 1)) if n > 1 else 0
-    cuts = np.sort(rng.choice(np.arange(1, n), size=k, replace=False)) if k else np.array([])
-    take_b = np.zeros(n, dtype=bool)
-    for c in cuts:
-        take_b[int(c):] = ~take_b[int(c):]
-    return np.where(take_b, b, a)
+# the GA's breeding keys, in [stage2] as in [ga] (runs before [stage2] had them used [ga]'s)
+BREEDING_KEYS = ("elite", "copy", "crossover", "graft", "random", "tournament")
 
 
 # ----------------------------------------------------------- check time
@@ -75,10 +48,8 @@ def next_check_time(current: float, survivors: int, population: int, period: flo
     return max(current, period * ((1.0 - alpha) * survivors / population + alpha))
 
 
-# --------------------------------------------------------------- evaluation
-
-
-def objective(ev: Evaluation, st) -> np.ndarray:
+# -------------------------------------------------------------- scoring
+def objective(ev: Evaluation, st: Stage2Config) -> np.ndarray:
     """What the optimizer minimises (config `stage2.objective`): eq. 12-13's
     path fitness, or mean distance - completion_weight x completion with the
     blow-up penalty Q kept."""
@@ -88,147 +59,185 @@ def objective(ev: Evaluation, st) -> np.ndarray:
     return ev.mean_distance - st.completion_weight * ev.completion + st.penalty_blowup * blown
 
 
+# ------------------------------------------------------------ optimiser
+def make_optimizer(st: Stage2Config, x0: np.ndarray, seed: int) -> Optimizer:
+    """The optimiser of `stage2.optimizer`, starting from weights `x0`: the GA's
+    first individual and the centre of its random ones (the zero vector
+    reproduces the stage-1 gait exactly: a sound start), or CMA-ES's mean."""
+    if st.optimizer == "cmaes":
+        return CMAES(x0, st.cmaes_sigma, st.population, seed)
+    return VectorGA(x0, st.population, seed, Breeding.from_config(st), st.init_scale,
+                    st.mutation_rate, st.mutation_scale, st.crossover_points)
+
+
+# ------------------------------------------------------------- run folder
+@dataclass
+class _Run:
+    """What a run trains with: its folder, config, creature, paths, seed and
+    start weights, and its last checkpoint (None for a new run)."""
+
+    folder: RunDir
+    cfg: Config
+    genome: Genome
+    paths_spec: str
+    seed: int
+    flight_path: FlightPath | None  # the training path, or None for random:K
+    start: np.ndarray | None        # --init's weights
+    checkpoint: dict[str, Any] | None
+
+
+def _new_run(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int,
+             overwrite: bool, flight_path: FlightPath | None, init: Brain | None) -> _Run:
+    st = cfg.stage2
+    if not paths_spec.startswith("random:"):
+        generation_paths(paths_spec, cfg, seed, 0)  # refuse a bad path before touching `out`
+    if init is not None:  # and a brain that does not fit
+        _check_init(init, genome, Layout.for_genome(genome, st.hidden_ratio))
+    folder = RunDir.create(out, STAGE, seed, overwrite=overwrite)
+    cfg.save(folder.path / "config.toml")
+    meta: dict[str, Any] = {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
+                            "optimizer": st.optimizer}
+    if init is not None:
+        meta["init"] = [float(x) for x in init.weights]
+    if not paths_spec.startswith("random:"):
+        flight_path = flight_path or resolve(paths_spec, st.path_glide_ratio)
+        meta["path"] = flight_path.to_dict()
+    write_atomic(folder.path / "train.json", json.dumps(meta, indent=1) + "\n")
+    start = None if init is None else np.array(meta["init"], dtype=np.float64)
+    return _Run(folder, cfg, genome, paths_spec, seed, flight_path, start, None)
+
+
+def _resumed_run(out: str) -> _Run:
+    folder = RunDir.open(out, STAGE)
+    checkpoint, warnings = folder.read_checkpoint(STAGE)
+    for w in warnings:
+        print(f"patagia: warning: {w}; using the previous checkpoint")
+    cfg = _run_config(folder.path / "config.toml")
+    meta = _read_train_meta(folder.path / "train.json")
+    genome = Genome.from_dict(meta["genome"], cfg.genome)
+    flight_path = None
+    if "path" in meta:  # the training path as it was when the run started
+        flight_path = FlightPath(meta["path"]["name"], np.array(meta["path"]["waypoints"]))
+    start = np.array(meta["init"], dtype=np.float64) if "init" in meta else None
+    return _Run(folder, cfg, genome, meta["paths"], meta["seed"], flight_path, start,
+                checkpoint)
+
+
+def _run_config(path: Path) -> Config:
+    """The config.toml of a stage-2 run folder. Runs made before `[stage2]` had
+    the GA's breeding keys bred with `[ga]`'s: those stand in for the missing
+    keys, so such a run resumes as it was started."""
+    doc = _read_toml(path)
+    stage2, ga = doc.setdefault("stage2", {}), doc.get("ga", {})
+    if isinstance(stage2, dict) and isinstance(ga, dict):
+        for key in BREEDING_KEYS:
+            if key not in stage2 and key in ga:
+                stage2[key] = ga[key]
+    return Config.from_dict(doc, where=str(path))
+
+
+def _optimizer_state(checkpoint: dict[str, Any]) -> dict[str, Any]:
+    """The optimiser's part of a checkpoint. Checkpoints written before the
+    optimisers kept their own state held its fields at the top level."""
+    if "optimizer" in checkpoint:
+        return checkpoint["optimizer"]
+    return {"best_x": checkpoint["best_weights"], "best_f": checkpoint["best_fitness"],
+            "best_stale": checkpoint.get("best_stale", False),
+            "population": checkpoint["population"], "rng": checkpoint["rng"],
+            "fitness_log": checkpoint.get("fitness_log", [])}
+
+
 # ------------------------------------------------------------------ driver
 def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
           workers: int = 1, resume: bool = False, overwrite: bool = False,
           progress: bool = True, flight_path: FlightPath | None = None,
-          ray: str | None = None, init: Brain | None = None) -> dict[str, Any]:
-    """Run (or resume) stage 2 into run folder `out`; returns a summary.
-    `init` (a brain of this creature and layout) is the start point instead of
-    the zero vector: the GA's first individual and the centre of its random
-    ones, or CMA-ES's initial mean (a curriculum: train on one path, go on
-    with another)."""
-    st = cfg.stage2
-    if not resume and not paths_spec.startswith("random:"):
-        generation_paths(paths_spec, cfg, seed, 0)  # refuse a bad path before touching `out`
-    if not resume and init is not None:  # and a brain that does not fit
-        _check_init(init, genome, Layout.for_genome(genome, st.hidden_ratio))
-    if resume:
-        run = RunDir.open(out, STAGE)
-        state, warnings = run.read_checkpoint(STAGE)
-        for w in warnings:
-            print(f"patagia: warning: {w}; using the previous checkpoint")
-        cfg = Config.from_dict(_read_toml(run.path / "config.toml"))
-        st = cfg.stage2
-        meta = _read_train_meta(run.path / "train.json")
-        genome = Genome.from_dict(meta["genome"], cfg.genome)
-        paths_spec, seed = meta["paths"], meta["seed"]
-        if "path" in meta:  # the training path as it was when the run started
-            flight_path = FlightPath(meta["path"]["name"], np.array(meta["path"]["waypoints"]))
-    else:
-        run = RunDir.create(out, STAGE, seed, overwrite=overwrite)
-        cfg.save(run.path / "config.toml")
-        meta = {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
-                "optimizer": st.optimizer}
-        if init is not None:
-            meta["init"] = [float(x) for x in init.weights]
-        if not paths_spec.startswith("random:"):
-            flight_path = flight_path or resolve(paths_spec, st.path_glide_ratio)
-            meta["path"] = flight_path.to_dict()
-        write_atomic(run.path / "train.json", json.dumps(meta, indent=1) + "\n")
-        state = None
+          evaluator: Evaluator | None = None, init: Brain | None = None) -> dict[str, Any]:
+    """Run (or resume) stage 2 into run folder `out`; returns a summary (the
+    best fitness, the generations run, the history).
 
-    evaluator = None
-    if ray:  # Ray address: fly on the cluster, `workers` threads per task
-        from ..sim.ray_backend import RayPathEvaluator
-
-        evaluator = RayPathEvaluator(cfg, genome, ray, threads=workers)
+    The flights go through `evaluator` (any `sim.evaluate.Evaluator`, e.g. a
+    `RayEvaluator`; default: `workers` local threads). `init` (a brain of this
+    creature and layout) is the start point instead of the zero vector (a
+    curriculum: train on one path, go on with another). On resume the run
+    folder's config, creature, paths and seed are used, not the arguments."""
+    r = _resumed_run(out) if resume else \
+        _new_run(cfg, genome, paths_spec, out, seed, overwrite, flight_path, init)
+    cfg, st, genome, run = r.cfg, r.cfg.stage2, r.genome, r.folder
     trainer = PathEvaluator(cfg, genome, workers, evaluator)
     layout = trainer.layout
-    n = layout.n_weights
-    w0 = np.array(meta.get("init", np.zeros(n)), dtype=np.float64)
-    if w0.shape != (n,):
-        raise RunDirError(f"{run.path / 'train.json'}: init has {w0.size} weights, "
-                          f"expected {n}")
+    x0 = np.zeros(layout.n_weights) if r.start is None else r.start
+    if x0.shape != (layout.n_weights,):
+        raise RunDirError(f"{run.path / 'train.json'}: init has {x0.size} weights, "
+                          f"expected {layout.n_weights}")
+    opt = make_optimizer(st, x0, r.seed)
     period = st.steps * cfg.sim.control_dt
-    variation = vector_variation(n, st.init_scale, st.mutation_rate, st.mutation_scale,
-                                 st.crossover_points)
-    breeding = ga.Breeding.from_config(cfg.ga)
-    rng = np.random.default_rng(seed)
-    es = None
-    if state is None:
-        generation = 0
-        check_time = st.check_alpha * period
-        history: list[dict[str, Any]] = []
-        fitness_log: list[list[float]] = []
-        if st.optimizer == "ga":
-            # the zero vector reproduces the stage-1 gait exactly: a sound start
-            # (or the --init brain, with the random ones spread around it)
-            population = [w0.copy()] + [w0 + variation.random(rng)
-                                        for _ in range(st.population - 1)]
-        else:
-            population = []
-        best_w, best_f = w0.copy(), math.inf
-        best_stale = False  # best_w was scored under an earlier, weaker check time
+    if r.checkpoint is None:
+        generation, check_time, history = 0, st.check_alpha * period, []
     else:
-        generation = int(state["generation"])
-        check_time = float(state["check_time"])
-        history = list(state["history"])
-        fitness_log = [list(f) for f in state.get("fitness_log", [])]
-        rng.bit_generator.state = state["rng"]
-        population = [np.array(w, dtype=np.float64) for w in state["population"]]
-        best_w, best_f = np.array(state["best_weights"]), float(state["best_fitness"])
-        best_stale = bool(state.get("best_stale", False))
-    if st.optimizer == "cmaes":
-        es = _cmaes(w0, st, seed)
-        for f in fitness_log:  # replay: cma's sampling is seeded, so ask() repeats
-            es.tell(es.ask(), f)
+        generation, check_time, history = _restore(r.checkpoint, opt, run.path)
 
-    bar = _Progress(st.generations, generation, enabled=progress)
-    try:
+    def paths_of(generation: int) -> list[FlightPath]:
+        if r.flight_path is not None:
+            return [r.flight_path]
+        return generation_paths(r.paths_spec, cfg, r.seed, generation)
+
+    flights = st.population * len(paths_of(generation))  # per generation
+    with Progress("stage 2", st.generations, st.generations * flights, enabled=progress,
+                  done=generation * flights) as bar:
         while generation < st.generations:
-            t0 = time.time()
-            if es is not None:
-                population = [np.asarray(x, dtype=np.float64) for x in es.ask()]
-            paths = [flight_path] if flight_path is not None else \
-                generation_paths(paths_spec, cfg, seed, generation)
-            ev, _ = trainer.evaluate(population, paths, check_time)
+            t0 = time.perf_counter()
+            candidates = opt.ask()
+            paths = paths_of(generation)
+            ev, _ = trainer.evaluate(candidates, paths, check_time)
+            bar.advance(len(candidates) * len(paths), generation)
             score = objective(ev, st)
-            survivors = ev.groups.count("survivor")
-            i_best = int(np.argmin(score))
-            gen_best_w = population[i_best].copy()
-            if best_stale or score[i_best] <= best_f:
-                best_w, best_f = gen_best_w, float(score[i_best])
-            row = {"generation": generation, "best": float(score[i_best]),
+            i = best_index(score)
+            row = {"generation": generation, "best": float(score[i]),
                    "mean": float(np.mean(score)), "median": float(np.median(score)),
-                   "survivors": survivors,
+                   "survivors": ev.groups.count("survivor"),
                    "heading_failures": ev.groups.count("heading_failure"),
                    "blowups": ev.groups.count("blowup"), "check_time": check_time,
-                   "best_completion": float(ev.completion[i_best]),
-                   "best_mean_distance": float(ev.mean_distance[i_best]),
-                   "seconds": round(time.time() - t0, 3)}
+                   "best_completion": float(ev.completion[i]),
+                   "best_mean_distance": float(ev.mean_distance[i]),
+                   "seconds": round(time.perf_counter() - t0, 3)}
             history.append(row)
-            Brain(genome, layout, gen_best_w).save(run.generation_path(generation))
-            if es is not None:
-                es.tell([np.asarray(w) for w in population], list(score))
-                fitness_log.append([float(f) for f in score])
-                population = []
-            else:
-                off = ga.next_generation(population, list(-score), rng, variation, breeding)
-                population = off.population
-            new_check = next_check_time(check_time, survivors, len(ev.fitness), period,
+            Brain(genome, layout, candidates[i]).save(run.generation_path(generation))
+            opt.tell(candidates, score)
+            new_check = next_check_time(check_time, row["survivors"], len(candidates), period,
                                         st.check_alpha)
-            # a stricter check: a best found under the old one may fail it, so the
-            # next generation's best takes over (the GA re-flies its elites anyway)
-            best_stale = new_check > check_time
+            if new_check > check_time:
+                # a stricter check: a best found under the old one may fail it, so the
+                # next generation's best takes over (the GA re-flies its elites anyway)
+                opt.objective_changed()
             check_time = new_check
             generation += 1
             run.write_history(HISTORY_COLUMNS, history)
-            run.write_checkpoint(STAGE, {
-                "generation": generation, "check_time": check_time, "history": history,
-                "rng": rng.bit_generator.state,
-                "population": [w.tolist() for w in population],
-                "fitness_log": fitness_log, "best_weights": best_w.tolist(),
-                "best_fitness": best_f, "best_stale": best_stale,
-            })
-            bar.update(generation, row, len(ev.fitness) * len(paths) / max(1e-9, time.time() - t0))
-    finally:
-        bar.close()
+            run.write_checkpoint(STAGE, {"generation": generation, "check_time": check_time,
+                                         "history": history, "optimizer": opt.state()})
+            bar.generation_done(generation - 1, _summary(row), row["seconds"])
+    best_w, best_f = opt.best
     Brain(genome, layout, best_w).save(run.path / "best.json")
     from ..sim.develop import export_mjcf
 
     write_atomic(run.path / "best.xml", export_mjcf(genome, cfg))
     return {"best_fitness": best_f, "generations": generation, "history": history}
+
+
+def _restore(checkpoint: dict[str, Any], opt: Optimizer, folder: Path
+             ) -> tuple[int, float, list[dict[str, Any]]]:
+    """(generation, check time, history) of a checkpoint, and `opt` set to its state."""
+    try:
+        opt.restore(_optimizer_state(checkpoint))
+        return (int(checkpoint["generation"]), float(checkpoint["check_time"]),
+                [dict(h) for h in checkpoint["history"]])
+    except (KeyError, TypeError, ValueError) as e:
+        raise RunDirError(f"checkpoint in {folder} does not match this run: {e}") from None
+
+
+def _summary(row: dict[str, Any]) -> str:
+    """A finished generation as the progress output shows it."""
+    return (f"best {row['best']:.4g} mean {row['mean']:.4g} survivors {row['survivors']} "
+            f"completion {row['best_completion']:.0%} t_c {row['check_time']:.1f}s")
 
 
 def _check_init(init: Brain, genome: Genome, layout) -> None:
@@ -237,20 +246,6 @@ def _check_init(init: Brain, genome: Genome, layout) -> None:
     if init.layout != layout:
         raise BrainError(f"--init: that brain has H={init.layout.n_hidden} hidden neurons, "
                          f"this run's stage2.hidden_ratio gives H={layout.n_hidden}")
-
-
-def _cmaes(x0: np.ndarray, st, seed: int):
-    n = x0.size
-    try:
-        import cma
-    except ImportError:
-        raise RunDirError("CMA-ES needs the cma package: pip install 'patagia[cmaes]'") from None
-    opts = {"popsize": st.population, "seed": seed + 1, "verbose": -9, "verb_log": 0,
-            "verb_disp": 0,
-            # a full covariance of thousands of weights costs GBs and seconds per
-            # generation; the diagonal (separable) variant scales linearly
-            "CMA_diagonal": n > DIAGONAL_CMA_ABOVE}
-    return cma.CMAEvolutionStrategy(x0, st.cmaes_sigma, opts)
 
 
 def _read_toml(path: Path) -> dict:
@@ -275,36 +270,3 @@ def _read_train_meta(path: Path) -> dict:
     if not isinstance(meta["seed"], int) or not isinstance(meta["paths"], str):
         raise RunDirError(f"{path}: seed must be an integer and paths a string")
     return meta
-
-
-class _Progress:
-    def __init__(self, total: int, done: int, enabled: bool) -> None:
-        self.enabled = enabled
-        if not enabled:
-            return
-        from rich.progress import (
-            BarColumn,
-            MofNCompleteColumn,
-            Progress,
-            TextColumn,
-            TimeRemainingColumn,
-        )
-
-        self.p = Progress(TextColumn("stage 2"), BarColumn(), MofNCompleteColumn(),
-                          TextColumn("{task.fields[info]}"), TimeRemainingColumn())
-        self.p.start()
-        self.task = self.p.add_task("train", total=total, completed=done, info="")
-
-    def update(self, done: int, row: dict, evals_per_s: float) -> None:
-        if self.enabled:
-            self.p.update(self.task, completed=done, info=(
-                f"best {row['best']:.4g} mean {row['mean']:.4g} survivors {row['survivors']} "
-                f"completion {row['best_completion']:.0%} t_c {row['check_time']:.1f}s "
-                f"{evals_per_s:.1f} ep/s"))
-
-    def close(self) -> None:
-        if self.enabled:
-            self.p.stop()
-
-
-# --------------------------------------------------------------------- CLI
