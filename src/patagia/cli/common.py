@@ -9,7 +9,8 @@ from pathlib import Path
 from ..errors import UsageError
 from ..model.config import Config
 from ..model.paths import resolve
-from ..runs import load_brain, load_creature_genome, trained_config_path
+from ..runs import load_brain, load_creature_genome, run_stage, trained_config_path
+from .keys import refuse_unused
 
 
 def command_config(args: argparse.Namespace, source: str | None = None) -> Config:
@@ -17,8 +18,12 @@ def command_config(args: argparse.Namespace, source: str | None = None) -> Confi
     without --config, the run's own config.toml, so it flies as it evolved.
     A --brain from a stage-2 run (its folder or a file in it) brings that run's
     config.toml instead: the network's inputs (stage2.gyro, the input scales),
-    the start and the paths' glide slope are then as the brain was trained."""
+    the start and the paths' glide slope are then as the brain was trained.
+    A --set of a key the command does not read is refused (cli/keys.py); a
+    stage-2 run folder `source` flies its brain."""
     brain = getattr(args, "brain", None)
+    refuse_unused(args, brain=bool(brain) or (
+        source is not None and run_stage(Path(source)) == "stage2"))
     own = trained_config_path(brain) if brain else None
     if own is None and source:
         own = Path(source) / "config.toml"
@@ -28,6 +33,13 @@ def command_config(args: argparse.Namespace, source: str | None = None) -> Confi
         cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
     cfg.apply_overrides(getattr(args, "set", None) or [])
     return cfg
+
+
+def examples(*lines: str) -> dict[str, object]:
+    """add_parser keywords for a --help epilog of example command lines
+    (tests/test_cli.py parses each one and checks its --set keys)."""
+    return {"epilog": "examples:\n" + "\n".join(f"  {line}" for line in lines),
+            "formatter_class": argparse.RawDescriptionHelpFormatter}
 
 
 def flight_request(args: argparse.Namespace, cfg: Config):

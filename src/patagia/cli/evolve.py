@@ -9,7 +9,8 @@ from ..errors import UsageError
 from ..model.config import Config
 from ..runs import RunDir, RunDirError
 from ..stages.stage1 import RESUMABLE_KEYS, STAGE, evolve, needs_recording, seed_population
-from .common import command_config
+from .common import command_config, examples
+from .keys import refuse_unused
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
@@ -29,6 +30,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             seed = int(meta.get("seed", 0))
             if args.seed is not None and args.seed != seed:
                 raise UsageError(f"--seed {args.seed}: the run in {out} uses seed {seed}")
+            refuse_unused(args)
             cfg = Config.load(out / "config.toml")
             for item, key, saved in cfg.changes(args.set or []):
                 if key not in RESUMABLE_KEYS:
@@ -59,7 +61,11 @@ def cmd_evolve(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers, common) -> None:
     p = subparsers.add_parser(
-        "evolve", help="stage 1: evolve body and gait (the paper's GA) into a run folder")
+        "evolve", help="stage 1: evolve body and gait (the paper's GA) into a run folder",
+        **examples("patagia evolve --out runs/s1 --seed 1 --workers 2",
+                   "patagia evolve --out runs/small --set ga.population=60 "
+                   "--set ga.generations=20",
+                   "patagia evolve --out runs/small --resume --set ga.generations=40"))
     p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     p.add_argument("--workers", type=int, default=1, help="flight threads (results do not "
                    "depend on it)")
@@ -75,6 +81,6 @@ def register_cli(subparsers, common) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
                    "('auto': the one started here; --workers threads per task)")
-    common(p)
+    common(p, "ga.population=60")
     p.set_defaults(func=cmd_evolve)
 

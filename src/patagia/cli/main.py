@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import InputError, UsageError
 from ..model.genome import random_genome
 from ..runs import load_creature_genome
-from .common import command_config, flight_request
+from .common import command_config, examples, flight_request
 
 
 # ------------------------------------------------------------------ commands
@@ -88,10 +88,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------- parser
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", help="TOML config file (defaults: the paper's Table 1)")
+def _common(p: argparse.ArgumentParser, example: str) -> None:
+    """--config and --set; `example` is a KEY=VALUE this command reads."""
+    p.add_argument("--config", help="TOML config file (defaults: the paper's Table 1); it may "
+                   "hold sections this command does not read")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one config value, e.g. --set ga.population=60")
+                   help=f"override one config value this command reads, e.g. --set {example} "
+                        "(a key it does not read is refused, naming those it reads)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -101,19 +104,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("genome", help="genome tools")
     gsub = g.add_subparsers(dest="genome_command", required=True)
-    gr = gsub.add_parser("random", help="print a random genome as JSON")
+    gr = gsub.add_parser("random", help="print a random genome as JSON", **examples(
+        "patagia genome random --seed 1 > creature.json",
+        "patagia genome random --seed 2 --set 'genome.segments=[6, 8]' > wide.json"))
     gr.add_argument("--seed", type=int, default=0)
     gr.add_argument("--segments", type=int, help="wing segments per wing (4-10)")
-    _common(gr)
+    _common(gr, "'genome.segments=[6, 8]'")
     gr.set_defaults(func=cmd_genome_random)
 
-    ex = sub.add_parser("export-mjcf", help="write a creature as standalone MJCF")
+    ex = sub.add_parser("export-mjcf", help="write a creature as standalone MJCF", **examples(
+        "patagia export-mjcf creature.json -o creature.xml",
+        "patagia export-mjcf runs/s1 -o stiff.xml --set servo.omega=320"))
     ex.add_argument("genome", help="genome JSON file or run folder")
     ex.add_argument("-o", "--output", help="output file (default: stdout)")
-    _common(ex)
+    _common(ex, "servo.omega=320")
     ex.set_defaults(func=cmd_export_mjcf)
 
-    si = sub.add_parser("simulate", help="fly one creature and print its flight metrics")
+    si = sub.add_parser("simulate", help="fly one creature and print its flight metrics",
+                        **examples(
+                            "patagia simulate creature.json --json",
+                            "patagia simulate runs/s1 --seconds 100 --set sim.speed=30 --json",
+                            "patagia simulate runs/s1 --brain runs/s2 --path course --json"))
     si.add_argument("genome", help="genome JSON file or run folder (flies its best)")
     si.add_argument("--seconds", type=float, help="flight length (default: 500 steps = 25 s)")
     si.add_argument("--no-aero", action="store_true", help="switch aerodynamics off")
@@ -121,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("--json", action="store_true", help="print one JSON object")
     si.add_argument("--brain", help="stage-2 brain file or run folder")
     si.add_argument("--path", help="path to follow with --brain: built-in name or file")
-    _common(si)
+    _common(si, "sim.speed=30")
     si.set_defaults(func=cmd_simulate)
 
     be = sub.add_parser("bench", help="measure the episode loop's speed")

@@ -8,7 +8,7 @@ from typing import Any
 
 from ..errors import UsageError
 from ..viz.plots import compare_runs, write_figures
-from .common import command_config
+from .common import command_config, examples
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -18,6 +18,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
         if args.brain or args.path or args.seconds is not None:
             raise UsageError("--brain, --path and --seconds fly one creature: not with "
                              "several run folders")
+        if args.set:
+            raise UsageError(f"--set {', '.join(args.set)}: comparing run folders flies "
+                             "nothing and reads no config value (their histories are drawn "
+                             "as recorded)")
         print(f"wrote {compare_runs(args.genome, Path(args.output), svg=args.svg)}")
         return 0
     args.genome = args.genome[0]
@@ -40,7 +44,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def register_cli(subparsers: Any, common: Any) -> None:
     p = subparsers.add_parser(
         "plot", help="figures: lift/drag coefficients, controller signals, trajectory, "
-                     "fitness history; stage 2: network outputs, flight against the path")
+                     "fitness history; stage 2: network outputs, flight against the path",
+        **examples("patagia plot runs/s1",
+                   "patagia plot creature.json -o figures --set aero.alpha_stall=0.35",
+                   "patagia plot runs/s2",
+                   "patagia plot runs/s1 runs/s1e -o runs/cmp"))
     p.add_argument("genome", metavar="RUN_OR_GENOME", nargs="+",
                    help="genome JSON file or run folder (a stage-2 run folder: its brain "
                         "on its training path); several run folders of one stage: one "
@@ -56,6 +64,6 @@ def register_cli(subparsers: Any, common: Any) -> None:
     p.add_argument("--path", metavar="NAME_OR_FILE",
                    help="stage 2: the path to follow (default for a stage-2 run folder: "
                         "its training path)")
-    common(p)
+    common(p, "aero.alpha_stall=0.35")
     p.set_defaults(func=cmd_plot)
 

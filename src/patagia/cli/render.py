@@ -8,7 +8,7 @@ from typing import Any
 
 from ..errors import UsageError
 from ..viz.render import STRIP_EVERY, choose_gl_backend, fly_for_render, render_still, render_video
-from .common import command_config, flight_request
+from .common import command_config, examples, flight_request
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -66,7 +66,10 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers: Any, common: Any) -> None:
     p = subparsers.add_parser(
-        "render", help="render a flight as mp4/gif video or a png (strip or one frame)")
+        "render", help="render a flight as mp4/gif video or a png (strip or one frame)",
+        **examples("patagia render runs/s1 -o flight.mp4",
+                   "patagia render runs/s1 --strip -o strip.png --set sim.speed=30",
+                   "patagia render runs/s1 --brain runs/s2 --path course -o path.mp4"))
     p.add_argument("genome", metavar="RUN_OR_GENOME", help="genome JSON file or run folder")
     p.add_argument("-o", "--output", required=True, metavar="FILE",
                    help="FILE.mp4 or FILE.gif (video), FILE.png (strip, or --frame)")
@@ -87,6 +90,6 @@ def register_cli(subparsers: Any, common: Any) -> None:
                    help="stage 2: fly with this brain (brain JSON or stage-2 run folder)")
     p.add_argument("--path", metavar="NAME_OR_FILE",
                    help="stage 2: the path to follow, drawn with the brain's target point")
-    common(p)
+    common(p, "sim.speed=30")
     p.set_defaults(func=cmd_render)
 

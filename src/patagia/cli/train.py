@@ -10,7 +10,7 @@ from ..model.config import Config
 from ..model.paths import PathError, parse_paths_spec
 from ..runs import load_brain, load_creature_genome
 from ..stages.stage2 import train
-from .common import command_config
+from .common import command_config, examples
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -53,7 +53,11 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def register_cli(sub, common) -> None:
     tr = sub.add_parser("train", help="stage 2: evolve a network that makes a creature "
-                                      "follow a path")
+                                      "follow a path", **examples(
+        "patagia train --creature runs/s1 --path course --out runs/s2",
+        "patagia train --creature runs/s1 --path left --out runs/small "
+        "--set stage2.population=60 --set stage2.generations=50",
+        "patagia train --creature runs/s1 --paths random:2 --init runs/s2 --out runs/s3"))
     tr.add_argument("--creature", help="genome JSON file or stage-1 run folder")
     tr.add_argument("--path", help="built-in path name or a path file (JSON/CSV)")
     tr.add_argument("--paths", help="random:K — K fresh random paths per generation")
@@ -69,6 +73,6 @@ def register_cli(sub, common) -> None:
     g.add_argument("--resume", action="store_true")
     g.add_argument("--overwrite", action="store_true")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
-    common(tr)
+    common(tr, "stage2.population=60")
     tr.set_defaults(func=cmd_train)
 

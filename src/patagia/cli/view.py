@@ -10,7 +10,7 @@ from pathlib import Path
 from ..errors import UsageError
 from ..runs import load_brain, load_creature_genome, run_stage
 from ..viz.viewer import ViewerError, run_choices, serve
-from .common import command_config
+from .common import command_config, examples
 
 
 def _trained_path(folder: Path) -> str:
@@ -72,7 +72,10 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers, common) -> None:
     p = subparsers.add_parser(
-        "view", help="watch a flight in the browser (viser): creature, films, tail, trail")
+        "view", help="watch a flight in the browser (viser): creature, films, tail, trail",
+        **examples("patagia view runs/s1",
+                   "patagia view creature.json --set sim.roll_rate=0.5",
+                   "patagia view runs/s1 --brain runs/s2 --path zigzag"))
     p.add_argument("source", metavar="RUN_OR_GENOME",
                    help="genome JSON file, or a run folder (stage 1: choose generation and "
                    "individual; stage 2: its brain flies its training path or --path)")
@@ -84,6 +87,6 @@ def register_cli(subparsers, common) -> None:
     p.add_argument("--seconds", type=float,
                    help="flight length (default: the stage's episode, 25 s)")
     p.add_argument("--paused", action="store_true", help="start paused at t = 0")
-    common(p)
+    common(p, "sim.roll_rate=0.5")
     p.set_defaults(func=cmd_view)
 
