@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -69,7 +70,7 @@ def test_export_mjcf_loads_in_mujoco(genome_file, tmp_path):
     (["simulate", "/no/such/file.json"], "no such genome file"),
     (["simulate", "BROKEN"], "not valid JSON"),
     (["simulate", "RANGE"], "body.radius"),
-    (["simulate", "GOOD", "--set", "ga.population=-3"], "ga.population"),
+    (["simulate", "GOOD", "--set", "fitness.steps=-3"], "fitness.steps"),
     (["simulate", "GOOD", "--set", "nosuch.key=1"], "unknown config key"),
     (["simulate", "GOOD", "--seconds", "-1"], "--seconds"),
     (["simulate", "GOOD", "--record", "x.txt"], "--record"),
@@ -104,3 +105,250 @@ def test_simulate_a_run_folder_flies_its_best_with_the_runs_own_config(tmp_path)
     out = json.loads(run("simulate", str(run_dir), "--json").stdout)
     assert out["fitness"] == pytest.approx(best, rel=1e-12)
     assert out["time_aloft"] == pytest.approx(40 * 0.05)
+
+
+# ------------------------------------------------------- --set: keys in use
+ROOT = Path(__file__).parent.parent
+GLIDER = str(ROOT / "examples" / "glider.json")
+COURSE_BRAIN = str(ROOT / "examples" / "energy_slow_seed1_course_law.json")
+SLOW = str(ROOT / "examples" / "energy_slow_seed1.json")
+
+
+@pytest.mark.parametrize("args, key, uses", [
+    # the measured case: stage 2 reads stage2.population, not ga.population
+    (["train", "--creature", GLIDER, "--path", "left", "--out", "OUT",
+      "--set", "ga.population=16", "--set", "ga.generations=3"], "ga.population", "stage2.*"),
+    (["evolve", "--out", "OUT", "--set", "stage2.population=6"], "stage2.population", "ga.*"),
+    (["simulate", GLIDER, "--set", "stage2.steps=100"], "stage2.steps", "fitness.{steps"),
+    (["simulate", SLOW, "--brain", COURSE_BRAIN, "--path", "course",
+      "--set", "fitness.steps=100"], "fitness.steps", "stage2.*"),
+    (["export-mjcf", GLIDER, "--set", "servo.torque_limit=3"], "servo.torque_limit",
+     "servo.* (not torque_limit)"),
+    (["genome", "random", "--set", "genome.density=500"], "genome.density", "genome.*"),
+])
+def test_a_set_of_a_key_the_command_does_not_read_is_refused(tmp_path, args, key, uses):
+    out = tmp_path / "run"
+    p = run(*[str(out) if a == "OUT" else a for a in args], check=False)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"does not use {key}" in lines[0] and uses in lines[0], p.stderr
+    assert not out.exists()  # refused before any run folder is made
+
+
+def test_a_key_the_command_reads_still_changes_what_it_does():
+    base = json.loads(run("simulate", GLIDER, "--seconds", "2", "--json").stdout)
+    slow = json.loads(run("simulate", GLIDER, "--seconds", "2", "--json",
+                          "--set", "sim.speed=30").stdout)
+    assert slow["mean_speed"] < base["mean_speed"] - 5
+    # with a brain a stage2 key is read: the path fitness weights of eq. 12
+    brain = ["simulate", SLOW, "--brain", COURSE_BRAIN, "--path", "course", "--seconds", "5",
+             "--json"]
+    a = json.loads(run(*brain).stdout)
+    b = json.loads(run(*brain, "--set", "stage2.k1=5").stdout)
+    assert a["path_fitness"] != b["path_fitness"] and a["mean_path_distance"] == \
+        b["mean_path_distance"]
+
+
+def test_a_config_file_may_hold_sections_the_command_does_not_read(tmp_path):
+    f = tmp_path / "shared.toml"
+    f.write_text("[ga]\npopulation = 16\n[stage2]\npopulation = 16\n")
+    out = json.loads(run("simulate", GLIDER, "--seconds", "1", "--config", str(f),
+                         "--json").stdout)
+    assert out["steps"] == 20
+
+
+def test_resumes_refuse_a_set_of_a_key_the_stage_does_not_read(tmp_path):
+    s1, s2 = tmp_path / "s1", tmp_path / "s2"
+    run("evolve", "--out", str(s1), "--quiet", "--set", "ga.population=4",
+        "--set", "ga.generations=1", "--set", "fitness.steps=20")
+    run("train", "--creature", str(s1), "--path", "left", "--out", str(s2), "--quiet",
+        "--workers", "1", "--set", "stage2.population=4", "--set", "stage2.generations=1",
+        "--set", "stage2.steps=20")
+    for args, key in ((["evolve", "--out", str(s1), "--resume"], "stage2.generations"),
+                      (["train", "--out", str(s2), "--resume"], "ga.generations")):
+        p = run(*args, "--set", f"{key}=2", check=False)
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 2 and len(lines) == 1 and f"does not use {key}" in lines[0], \
+            p.stderr
+
+
+def test_every_command_with_set_has_its_keys_in_the_table():
+    """A new command taking --set must say which keys it reads (cli/keys.py),
+    and the table names only keys the config has."""
+    from patagia.cli import keys
+    from patagia.model.config import Config
+
+    with_set = {name for name, p in _subcommands() if _set_action(p) is not None}
+    assert with_set == set(keys.USES)
+    cfg = Config().to_dict()
+    for command, (plain, brain) in keys.USES.items():
+        for key in plain | (brain or frozenset()):
+            section, _, name = key.partition(".")
+            assert name in cfg.get(section, {}), f"{command}: no config key {key}"
+
+
+def test_a_flight_without_a_brain_reads_no_stage2_key(cfg):
+    """What the table says of simulate/render/plot/view without --brain:
+    episode_settings passes stage2 keys and genome.tail_twist to every flight,
+    but the C++ episode reads them only with a brain on a path."""
+    from patagia.model.genome import Genome
+    from patagia.sim.develop import develop
+    from patagia.sim.episode import fly_one
+
+    genome = Genome.load(GLIDER, cfg.genome)
+    base = fly_one(develop(genome, cfg), cfg, 60).metrics()
+    for key, value in (("stage2.k1", 9.0), ("stage2.penalty_heading", 1.0),
+                       ("stage2.reach_distance", 1.0), ("stage2.position_scale", 1.0),
+                       ("stage2.gyro", "gravity"), ("stage2.end_at_path_end", False),
+                       ("genome.tail_twist", [-0.1, 0.1]), ("fitness.cull_fraction", 0.01)):
+        cfg.set(key, value)
+    assert fly_one(develop(genome, cfg), cfg, 60).metrics() == base
+
+
+@pytest.mark.parametrize("items", [
+    ["ga.elite=0.5"], ["ga.tournament=0.5"], ["ga.copy=0.2", "ga.random=0.2"],
+    ["ga.population=3"], ["ga.generations=7"], ["ga.mutation_rate=0.9"],
+    ["ga.mutation_scale=2.0"], ["ga.crossover_points=[2, 3]"],
+])
+def test_train_reads_exactly_the_ga_keys_the_table_gives_it(tmp_path, items):
+    """Stage 2 breeds with ga's fractions (search.ga.Breeding.from_config) and
+    nothing else of ga: a key the table gives train changes the next population,
+    any other ga key changes nothing. (When stage 2 gets keys of its own for
+    them, this fails until cli/keys.py's STAGE2_BREEDING is emptied.)"""
+    from patagia.cli import keys
+    from patagia.model.config import Config
+    from patagia.model.genome import Genome
+    from patagia.runs import RunDir
+    from patagia.stages.stage2 import train
+
+    def next_population(extra: list[str]) -> list:
+        cfg = Config()
+        cfg.apply_overrides(["stage2.population=8", "stage2.generations=1",
+                             "stage2.steps=20", *extra])
+        out = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
+        train(cfg, Genome.load(GLIDER, cfg.genome), "left", str(out), progress=False)
+        return RunDir.open(out, "stage2").read_checkpoint("stage2")[0]["population"]
+
+    read = {item.partition("=")[0] in keys.uses("train") for item in items}
+    assert len(read) == 1
+    assert (next_population(items) != next_population([])) == read.pop()
+
+
+# ------------------------------------------------- help and docs examples
+def _subcommands():
+    """(name, parser) of every subcommand ('genome random' for a nested one)."""
+    import argparse
+
+    from patagia.cli.main import build_parser
+
+    def walk(parser, prefix):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    yield from walk(sub, f"{prefix} {name}".strip())
+                return
+        yield prefix, parser
+
+    return list(walk(build_parser(), ""))
+
+
+def _set_action(parser):
+    return next((a for a in parser._actions if "--set" in a.option_strings), None)
+
+
+def _check_command(argv: list[str], where: str) -> None:
+    """`argv` (after `patagia`) parses and its --set keys are read by its command."""
+    from patagia.cli.keys import refuse_unused
+    from patagia.cli.main import build_parser
+    from patagia.errors import UsageError
+
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit:
+        pytest.fail(f"{where}: `patagia {' '.join(argv)}` does not parse")
+    if hasattr(args, "set"):
+        try:
+            refuse_unused(args, brain=bool(getattr(args, "brain", None)))
+        except UsageError as e:
+            pytest.fail(f"{where}: `patagia {' '.join(argv)}`: {e}")
+
+
+def _patagia_argv(line: str) -> list[str] | None:
+    """The arguments of a shell line that runs `patagia` (up to a redirection
+    or pipe; comments dropped), None for any other line."""
+    import shlex
+
+    lex = shlex.shlex(line, posix=True, punctuation_chars=True)
+    lex.whitespace_split = True
+    tokens = list(lex)
+    if tokens[:1] == ["$"]:
+        tokens = tokens[1:]
+    if not tokens or not (tokens[0] == "patagia" or tokens[0].endswith("/patagia")):
+        return None
+    argv = []
+    for t in tokens[1:]:
+        if t in (">", ">>", "<", "|", "||", "&&", ";", "&"):
+            break
+        argv.append(t)
+    return argv
+
+
+def test_every_help_example_parses_and_sets_keys_its_command_reads():
+    import shlex
+
+    from patagia.cli import keys
+
+    seen = 0
+    for name, parser in _subcommands():
+        action = _set_action(parser)
+        if action is not None:  # the --set help's own example
+            item = shlex.split(action.help.split("e.g. --set ", 1)[1])[0]
+            assert item.partition("=")[0] in keys.uses(name), f"patagia {name} --help: {item}"
+        for line in (parser.epilog or "").splitlines()[1:]:
+            argv = _patagia_argv(line)
+            assert argv is not None and " ".join(argv[:len(name.split())]) == name, line
+            _check_command(argv, f"patagia {name} --help")
+            seen += 1
+    assert seen >= 15
+
+
+def _doc_commands(path: Path) -> list[str]:
+    """The shell lines of a markdown file's code (indented or fenced blocks),
+    continuation lines joined and VAR="..." assignments substituted."""
+    import re
+
+    lines, fenced, joined = [], False, ""
+    for raw in path.read_text().splitlines():
+        if raw.strip().startswith("```"):
+            fenced = not fenced
+            continue
+        if not (fenced or raw.startswith("    ")):
+            joined = ""
+            continue
+        joined += raw.strip()
+        if joined.endswith("\\"):
+            joined = joined[:-1] + " "
+            continue
+        lines.append(joined)
+        joined = ""
+    variables: dict[str, str] = {}
+    out = []
+    for line in lines:
+        m = re.fullmatch(r'(\w+)="([^"]*)"', line)
+        if m:
+            variables[m[1]] = m[2]
+            continue
+        out.append(re.sub(r"\$(\w+)", lambda v: variables.get(v[1], v[0]), line))
+    return out
+
+
+DOCS = [ROOT / "README.md", ROOT / "examples" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_documented_command_parses_and_sets_keys_its_command_reads(doc):
+    commands = [argv for line in _doc_commands(doc) if (argv := _patagia_argv(line))]
+    for argv in commands:
+        _check_command(argv, str(doc.relative_to(ROOT)))
+    if doc == ROOT / "README.md":
+        assert len(commands) >= 15
