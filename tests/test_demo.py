@@ -7,8 +7,10 @@ import sys
 
 import imageio.v3 as iio
 import numpy as np
+import pytest
 
 
+@pytest.mark.gl  # its video, strip and plots
 def test_demo_runs_end_to_end_with_a_tiny_budget(tmp_path):
     out = tmp_path / "demo"
     p = subprocess.run([sys.executable, "-m", "patagia.cli", "demo", "--out", str(out),

@@ -94,6 +94,7 @@ def _mask(fr, img: np.ndarray, qpos, view) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ backend
+@pytest.mark.gl
 def test_gl_backend_is_egl_or_osmesa_and_exported():
     name = render.choose_gl_backend()
     assert name in ("egl", "osmesa")
@@ -136,6 +137,7 @@ def test_tail_fan_matches_the_core_tail_patches(creature):
         np.testing.assert_allclose(n, np.broadcast_to(core["normal"][0], n.shape), atol=1e-12)
 
 
+@pytest.mark.gl
 def test_film_meshes_lie_on_the_films_in_their_child_frames(fr, creature):
     """The render model's film prisms, placed by MuJoCo, straddle each film."""
     import mujoco
@@ -156,6 +158,7 @@ def test_film_meshes_lie_on_the_films_in_their_child_frames(fr, creature):
 
 
 # ------------------------------------------------------------------- frames
+@pytest.mark.gl
 def test_frames_have_the_requested_size_and_show_a_large_creature(fr, flight):
     q, v = render.interpolate(flight, 0.5)
     view = _chase(fr, flight, 0.5)
@@ -170,6 +173,7 @@ def test_frames_have_the_requested_size_and_show_a_large_creature(fr, flight):
     assert abs(cols.mean() - W / 2) < W / 4 and abs(rows.mean() - H / 2) < H / 4
 
 
+@pytest.mark.gl
 def test_the_creature_moves_across_a_fixed_camera_and_flaps(fr, flight):
     q0, _ = render.interpolate(flight, 0.0)
     q1, _ = render.interpolate(flight, 0.1)
@@ -190,6 +194,7 @@ def test_the_creature_moves_across_a_fixed_camera_and_flaps(fr, flight):
     assert (ma & mb).sum() / (ma | mb).sum() < 0.9
 
 
+@pytest.mark.gl
 def test_films_and_tail_are_drawn(creature, flight):
     q = flight.qpos[0]  # at rest, wings spread
     frames = {}
@@ -204,6 +209,7 @@ def test_films_and_tail_are_drawn(creature, flight):
     assert orange.mean() > 0.02  # the films' and tail's colour is on screen
 
 
+@pytest.mark.gl
 def test_overlay_draws_a_path_polyline_and_a_target_marker(fr, flight):
     q, _ = render.interpolate(flight, 0.5)
     view = _chase(fr, flight, 0.5)
@@ -220,6 +226,7 @@ def test_overlay_draws_a_path_polyline_and_a_target_marker(fr, flight):
     assert (blue & changed).sum() > 5
 
 
+@pytest.mark.gl
 def test_patch_forces_add_up_to_the_core_aero_wrench(fr, creature, flight, cfg):
     """Per-patch forces drawn as arrows sum to _core.aero_wrench (fuselage drag off)."""
     aero = aero_params(cfg, True)
@@ -253,6 +260,7 @@ def test_interpolation_hits_recorded_rows_and_keeps_unit_quaternions(flight):
     np.testing.assert_allclose(q[:3], 0.5 * (flight.qpos[3, :3] + flight.qpos[4, :3]))
 
 
+@pytest.mark.gl
 def test_strip_lays_poses_out_along_the_picture(fr, flight):
     qpos, view, shown = render.strip_layout(flight, 10, fr.radius)
     assert len(qpos) == 5 and np.all(np.diff(shown[:, :2] @ [1.0, 0.0]) > 0)
@@ -273,6 +281,7 @@ def test_strip_lays_poses_out_along_the_picture(fr, flight):
 
 
 # ---------------------------------------------------------------------- CLI
+@pytest.mark.gl
 def test_render_writes_mp4_gif_strip_and_frame_png(genome_file, tmp_path):
     g = str(genome_file)
     mp4, gif = tmp_path / "f.mp4", tmp_path / "f.gif"
@@ -325,6 +334,7 @@ def brain_file(tmp_path_factory, cfg):
     return f
 
 
+@pytest.mark.gl
 def test_a_triangle_geom_covers_exactly_its_triangle(fr):
     """add_triangle's sheared frame puts MuJoCo's triangle on the given vertices."""
     fr.pose(np.r_[0, 0, 50.0, 1, 0, 0, 0, np.zeros(fr.model.nq - 7)])
@@ -349,6 +359,7 @@ def test_a_triangle_geom_covers_exactly_its_triangle(fr):
     assert (magenta ^ inside).sum() < 0.08 * inside.sum()
 
 
+@pytest.mark.gl
 def test_the_moving_tail_drawn_at_rest_matches_the_tail_mesh(creature, flight):
     q, _ = render.interpolate(flight, 0.2)
     imgs = {}
@@ -403,6 +414,7 @@ def test_tail_frame_is_a_right_handed_frame_with_the_core_tail_normal(creature):
                                atol=1e-12)
 
 
+@pytest.mark.gl
 def test_render_with_a_brain_draws_its_path_and_target(genome_file, brain_file, tmp_path):
     png = tmp_path / "b.png"
     assert main(["render", str(genome_file), "--brain", str(brain_file), "--path", "straight",
@@ -418,12 +430,14 @@ def test_render_with_a_brain_draws_its_path_and_target(genome_file, brain_file, 
     assert len(imageio.mimread(mp4, memtest=False)) == 13
 
 
+@pytest.mark.gl
 def test_render_brain_without_path_exits_2(genome_file, brain_file, tmp_path, capsys):
     assert main(["render", str(genome_file), "--brain", str(brain_file),
                  "-o", str(tmp_path / "x.png")]) == 2
     assert "--path" in capsys.readouterr().err
 
 
+@pytest.mark.gl
 def test_render_of_a_stage1_run_folder_flies_its_best_with_its_config(tmp_path, capsys):
     run = tmp_path / "evo"
     assert main(["evolve", "--out", str(run), "--quiet", "--set", "ga.population=4",

@@ -28,7 +28,6 @@ from patagia.model.paths import builtin
 from patagia.sim.develop import develop
 from patagia.viz import viewer
 
-CHROMIUM = "/usr/bin/chromium"
 # software WebGL in headless chromium: ANGLE on SwiftShader (Vulkan)
 CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 SEED = 4  # a random genome whose films are large from the viewer's camera
@@ -299,7 +298,7 @@ def _reap(proc: subprocess.Popen) -> None:
 
 
 @pytest.mark.timeout(240)
-def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
+def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg, chromium):
     from playwright.sync_api import sync_playwright
 
     genome = tmp_path / "genome.json"
@@ -316,7 +315,7 @@ def test_viewer_draws_the_creature_and_its_controls_move_it(tmp_path, cfg):
         url = line[line.index("http://"):].split()[0]
         assert url == f"http://127.0.0.1:{port}"
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 900, "height": 560})
             page.set_default_timeout(60_000)
             page.goto(url)
