@@ -135,6 +135,13 @@ def test_a_set_of_a_key_the_command_does_not_read_is_refused(tmp_path, args, key
     assert not out.exists()  # refused before any run folder is made
 
 
+def test_comparing_runs_refuses_a_set_as_it_reads_no_config(tmp_path):
+    p = run("plot", str(tmp_path / "a"), str(tmp_path / "b"), "-o", str(tmp_path / "cmp"),
+            "--set", "sim.speed=30", check=False)
+    lines = p.stderr.strip().splitlines()
+    assert p.returncode == 2 and len(lines) == 1 and "reads no config value" in lines[0]
+
+
 def test_a_key_the_command_reads_still_changes_what_it_does():
     base = json.loads(run("simulate", GLIDER, "--seconds", "2", "--json").stdout)
     slow = json.loads(run("simulate", GLIDER, "--seconds", "2", "--json",

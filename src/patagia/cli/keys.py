@@ -77,6 +77,7 @@ def _table() -> dict[str, tuple[frozenset[str], frozenset[str] | None]]:
 
 USES = _table()
 
+
 def uses(command: str, brain: bool = False) -> frozenset[str]:
     """The keys `command` reads (with a brain on a path when `brain`)."""
     plain, with_brain = USES[command]
