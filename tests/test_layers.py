@@ -16,14 +16,15 @@ PKG = Path(__file__).parent.parent / "src" / "patagia"
 # each part of the package, and the parts it may import (besides itself)
 ALLOWED = {
     "errors": set(),
-    "model": {"errors"},
-    "runs": {"errors", "model"},
+    "files": set(),
+    "model": {"errors", "files"},
+    "runs": {"errors", "files", "model"},
     "search": {"errors", "model"},
-    "sim": {"errors", "model", "_core"},
-    "stages": {"errors", "model", "runs", "search", "sim"},
-    "viz": {"errors", "model", "runs", "sim", "_core"},
+    "sim": {"errors", "files", "model", "_core"},
+    "stages": {"errors", "files", "model", "runs", "search", "sim"},
+    "viz": {"errors", "files", "model", "runs", "sim", "_core"},
     "bench": {"errors", "model", "sim", "_core"},
-    "cli": {"errors", "model", "runs", "search", "sim", "stages", "viz", "bench"},
+    "cli": {"errors", "files", "model", "runs", "search", "sim", "stages", "viz", "bench"},
 }
 # third-party modules that are physics: a layer without "sim" may not import them
 PHYSICS = {"mujoco"}
@@ -90,7 +91,7 @@ def test_nothing_outside_cli_imports_the_command_line():
 
 def test_plain_data_and_the_ga_load_without_mujoco():
     code = ("import sys\n"
-            "import patagia, patagia.errors, patagia.runs\n"
+            "import patagia, patagia.errors, patagia.files, patagia.runs\n"
             "import patagia.model.config, patagia.model.genome, patagia.model.operators\n"
             "import patagia.model.brain, patagia.model.paths, patagia.search.ga\n"
             "bad = [m for m in ('mujoco', 'patagia._core', 'patagia.sim') if m in sys.modules]\n"

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..files import write_atomic
 from .genome import Genome, GenomeError
 
 FORMAT = "patagia.brain"
@@ -75,10 +76,8 @@ class Brain:
                 "genome": self.genome.to_dict()}
 
     def save(self, path: str | Path) -> None:
-        p = Path(path)
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict()) + "\n")
-        tmp.replace(p)
+        """Write the brain as JSON, atomically (patagia.files)."""
+        write_atomic(path, json.dumps(self.to_dict()) + "\n")
 
     @classmethod
     def from_dict(cls, data: object, ranges=None) -> Brain:
