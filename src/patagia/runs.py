@@ -1,45 +1,60 @@
-"""Run folders: everything a run needs to be resumed, viewed or rendered.
+"""Run folders: everything a run needs to be resumed, viewed or rendered, and
+the one place that knows what a run folder holds.
 
 Layout (JSON and CSV only, never pickle):
   meta.json                  format tag, stage ("stage1"/"stage2"), seed
   config.toml                the configuration the run uses
   history.csv                one row per finished generation
-  generations/gen_NNNN.json  best genome of each generation
+  generations/gen_NNNN.json  best of each generation (stage 1: genome, stage 2: brain)
   checkpoint.json            the last finished generation (+ checkpoint.prev.json,
-                             the one before), written atomically
-  best.json, best.xml        the best genome and its MJCF, when the run is done
+                             the one before)
+  best.json, best.xml        the best genome (stage 2: brain) and the creature's
+                             MJCF, when the run is done
   init.json                  stage 1 started from these genomes (`evolve --init`)
-A checkpoint carries a SHA-256 of its own content, so a truncated or
-corrupted file is refused and the previous one is used instead."""
+  train.json                 stage 2: the creature, the paths, the seed (and the
+                             path's waypoints, the start brain)
+  plots/                     `patagia plot RUN`'s figures (made from the run, so
+                             --overwrite removes them with it)
+  .lock                      the lock of the process running it (`RunDir.lock`)
+Every file is written atomically (`patagia.files`). A checkpoint carries a
+SHA-256 of its own content, so a truncated or corrupted file is refused and
+the previous one is used instead."""
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import hashlib
 import io
 import json
 import os
 import shutil
-from dataclasses import dataclass
+import threading
+import weakref
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from .errors import InputError
+from .files import TMP, write_atomic  # the one atomic writer; the stage drivers use it from here
 from .model.brain import Brain, BrainError
 from .model.config import Config
-from .model.genome import Genome
+from .model.genome import Genome, GenomeError
 from .model.paths import FlightPath, PathError, generation_paths, resolve
 
 RUN_FORMAT = "patagia.run"
 CHECKPOINT_FORMAT = "patagia.checkpoint"
 VERSION = 1
 
-# files and folders a run writes; --overwrite removes only these
+# files and folders a run writes (the layout above); --overwrite removes only these
 RUN_FILES = ("meta.json", "config.toml", "history.csv", "checkpoint.json",
              "checkpoint.prev.json", "best.json", "best.xml", "init.json", "train.json")
-RUN_DIRS = ("generations",)
+RUN_DIRS = ("generations", "plots")
+LOCK_FILE = ".lock"
+# a finished generation's file (gen_NNNN.json, more digits past 9999)
+GENERATION_GLOB = "gen_[0-9][0-9][0-9][0-9]*.json"
 # columns every history.csv has (readers refuse one without them)
 HISTORY_REQUIRED = ("generation", "best", "mean")
 
@@ -48,29 +63,8 @@ class RunDirError(InputError):
     """A run folder that cannot be used as asked (one clear line)."""
 
 
-# ------------------------------------------------------------ atomic write
-def write_atomic(path: Path, text: str) -> None:
-    """Write `text` to `path` so a crash leaves the old file or the new one, never a mix."""
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+class RunLockedError(RunDirError):
+    """The run folder is another process's (it holds the folder's lock)."""
 
 
 def _digest(payload: dict[str, Any]) -> str:
@@ -84,6 +78,7 @@ class RunDir:
     """One run folder on disk."""
 
     path: Path
+    _hold: Any = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def checkpoint_path(self) -> Path:
@@ -98,40 +93,70 @@ class RunDir:
 
     # ------------------------------------------------------------ create/open
     @classmethod
-    def create(cls, path: str | Path, stage: str, seed: int, overwrite: bool = False) -> RunDir:
+    def create(cls, path: str | Path, stage: str, seed: int, overwrite: bool = False,
+               lock: bool = False) -> RunDir:
         """A new run folder; an existing non-empty one is refused unless `overwrite`,
-        which removes only the files a run writes."""
+        which removes only the files a run writes. `lock`: take the folder's
+        lock (`lock()`) before anything in it changes."""
         p = Path(path)
         if p.exists() and not p.is_dir():
             raise RunDirError(f"{p} exists and is not a folder")
-        if p.is_dir() and any(p.iterdir()):
-            if not overwrite:
-                raise RunDirError(f"run folder {p} already exists: pass --resume to continue "
-                                  "it or --overwrite to start again")
+        used = p.is_dir() and any(e.name != LOCK_FILE for e in p.iterdir())
+        if used and not overwrite:
+            raise RunDirError(f"run folder {p} already exists: pass --resume to continue "
+                              "it or --overwrite to start again")
+        p.mkdir(parents=True, exist_ok=True)
+        run = cls(p)
+        if lock:
+            run.lock()
+        if used:
             for name in RUN_FILES:
                 (p / name).unlink(missing_ok=True)
-                (p / f"{name}.tmp").unlink(missing_ok=True)
+                (p / f"{name}{TMP}").unlink(missing_ok=True)
             for name in RUN_DIRS:
                 if (p / name).is_dir():
                     shutil.rmtree(p / name)
-        (p / "generations").mkdir(parents=True, exist_ok=True)
-        run = cls(p)
+        (p / "generations").mkdir(exist_ok=True)
         write_atomic(p / "meta.json", json.dumps(
             {"format": RUN_FORMAT, "version": VERSION, "stage": stage, "seed": seed},
             indent=1) + "\n")
         return run
 
     @classmethod
-    def open(cls, path: str | Path, stage: str) -> RunDir:
-        """An existing run folder of `stage` (refuses other stages' folders)."""
+    def open(cls, path: str | Path, stage: str, lock: bool = False) -> RunDir:
+        """An existing run folder of `stage` (refuses other stages' folders);
+        `lock`: take its lock (`lock()`) first thing after that check."""
         p = Path(path)
         if not p.is_dir():
             raise RunDirError(f"no run folder {p} to resume")
-        meta = cls(p).meta()
+        run = cls(p)
+        meta = run.meta()
         if meta.get("stage") != stage:
             raise RunDirError(f"{p} is a {meta.get('stage')!s} run folder, not {stage}")
+        if lock:
+            run.lock()
         (p / "generations").mkdir(exist_ok=True)
-        return cls(p)
+        return run
+
+    # ------------------------------------------------------------------ lock
+    def lock(self) -> None:
+        """Make the folder this process's: an exclusive fcntl.flock on its
+        .lock file (which names this process's id), held until `unlock()`, the
+        RunDir is dropped, or the process ends (a kill included). Another
+        process asking for it is refused with RunLockedError naming the
+        holder; within this process the lock is shared (taking it again is a
+        no-op)."""
+        if self._hold is None or not self._hold.alive:
+            self._hold = weakref.finalize(self, _release, _acquire(self.path))
+
+    def unlock(self) -> None:
+        """Give the folder's lock back (nothing when it is not held)."""
+        if self._hold is not None:
+            self._hold()
+
+    @property
+    def locked(self) -> bool:
+        return self._hold is not None and self._hold.alive
 
     def meta(self) -> dict[str, Any]:
         f = self.path / "meta.json"
@@ -153,15 +178,7 @@ class RunDir:
         payload = {"format": CHECKPOINT_FORMAT, "version": VERSION, "stage": stage, **state}
         doc = {**payload, "sha256": _digest(payload)}
         text = json.dumps(doc, separators=(",", ":"), allow_nan=False) + "\n"
-        tmp = self.path / "checkpoint.json.tmp"
-        with open(tmp, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        if self.checkpoint_path.exists():
-            os.replace(self.checkpoint_path, self.previous_checkpoint_path)
-        os.replace(tmp, self.checkpoint_path)
-        _fsync_dir(self.path)
+        write_atomic(self.checkpoint_path, text, keep_previous=self.previous_checkpoint_path)
 
     def read_checkpoint(self, stage: str) -> tuple[dict[str, Any], list[str]]:
         """The newest valid checkpoint and warnings about any refused on the way."""
@@ -189,6 +206,68 @@ class RunDir:
     def read_history(self) -> list[dict[str, str]]:
         with open(self.path / "history.csv", newline="") as f:
             return list(csv.DictReader(f))
+
+
+# ------------------------------------------------------------------ the lock
+@dataclass
+class _Hold:
+    """This process's hold on one folder's lock: the open .lock file and how
+    many RunDirs share it."""
+
+    file: IO[str]
+    users: int
+
+
+_HELD: dict[tuple[int, int], _Hold] = {}  # by the folder's (device, inode)
+_HELD_GUARD = threading.Lock()
+
+
+def _acquire(folder: Path) -> tuple[int, int]:
+    st = os.stat(folder)
+    key = (st.st_dev, st.st_ino)
+    with _HELD_GUARD:
+        hold = _HELD.get(key)
+        if hold is not None:
+            hold.users += 1
+            return key
+        f = _open_lock_file(folder / LOCK_FILE)
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = f.read().strip()
+            f.close()
+            who = f"process {holder}" if holder.isdigit() else "another process"
+            raise RunLockedError(f"run folder {folder} is in use by {who} (a patagia evolve "
+                                 "or train): wait for it to end or stop it") from None
+        except OSError:
+            f.close()
+            raise
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        _HELD[key] = _Hold(f, 1)
+        return key
+
+
+def _open_lock_file(path: Path) -> IO[str]:
+    flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC
+    try:
+        fd = os.open(path, flags, 0o666)
+    except OSError as e:
+        raise RunDirError(f"cannot use the lock file {path}: {e.strerror or e}") from None
+    return os.fdopen(fd, "r+", encoding="utf-8")
+
+
+def _release(key: tuple[int, int]) -> None:
+    with _HELD_GUARD:
+        hold = _HELD.get(key)
+        if hold is None:
+            return
+        hold.users -= 1
+        if hold.users == 0:
+            del _HELD[key]
+            hold.file.close()  # closing the file gives the flock back
 
 
 def _csv_value(v: Any) -> Any:
@@ -231,17 +310,27 @@ def trained_config_path(brain: str) -> Path | None:
     return own if own.is_file() and (folder / "train.json").is_file() else None
 
 
+def generation_numbers(folder: Path) -> list[int]:
+    """The finished generations of a run folder, in order (those with a file in generations/)."""
+    return sorted(int(f.stem.split("_")[1]) for f in (folder / "generations").glob(GENERATION_GLOB))
+
+
+def _best_file(folder: Path) -> Path | None:
+    """best.json, or while the run goes on its last finished generation's file."""
+    if (folder / "best.json").exists():
+        return folder / "best.json"
+    numbers = generation_numbers(folder)
+    return RunDir(folder).generation_path(numbers[-1]) if numbers else None
+
+
 def load_creature_genome(source: str, cfg: Config) -> Genome:
     """A genome file, or a run folder (its best genome)."""
     p = Path(source)
     if p.is_dir():
-        best = p / "best.json"
-        if not best.exists():  # a run still in progress: its last finished generation's best
-            finished = sorted((p / "generations").glob("gen_[0-9][0-9][0-9][0-9]*.json"))
-            if not finished:
-                raise RunDirError(f"run folder {source} has no best.json and no finished "
-                                 "generation")
-            best = finished[-1]
+        best = _best_file(p)
+        if best is None:
+            raise RunDirError(f"run folder {source} has no best.json and no finished "
+                              "generation")
         return Genome.load(best, cfg.genome)
     if not p.exists():
         raise RunDirError(f"no such genome file or run folder: {source}")
@@ -252,12 +341,9 @@ def load_brain(source: str, cfg: Config) -> Brain:
     """A brain file, or a stage-2 run folder (its best, or its newest generation's)."""
     p = Path(source)
     if p.is_dir():
-        f = p / "best.json"
-        if not f.exists():
-            gens = sorted((p / "generations").glob("gen_*.json"))
-            if not gens:
-                raise BrainError(f"run folder {source} has no trained brain yet")
-            f = gens[-1]
+        f = _best_file(p)
+        if f is None:
+            raise BrainError(f"run folder {source} has no trained brain yet")
         return Brain.load(f, cfg.genome)
     if not p.exists():
         raise BrainError(f"no such brain file or run folder: {source}")
@@ -297,28 +383,72 @@ def run_stage(folder: Path) -> str | None:
     return stage if isinstance(stage, str) else None
 
 
+def read_train_meta(folder: Path) -> dict[str, Any]:
+    """train.json of a stage-2 run folder: the creature (genome), the training
+    paths (spec) and the seed, and when written the path (name, waypoints) and
+    the start brain's weights (init)."""
+    path = folder / "train.json"
+    try:
+        meta = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RunDirError(f"{folder} is not a stage-2 run folder (no train.json)") from None
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise RunDirError(f"{path} is unreadable: {e}") from None
+    if not isinstance(meta, dict) or not {"genome", "paths", "seed"} <= meta.keys():
+        raise RunDirError(f"{path}: expected an object with genome, paths and seed")
+    if not isinstance(meta["seed"], int) or not isinstance(meta["paths"], str):
+        raise RunDirError(f"{path}: seed must be an integer and paths a string")
+    return meta
+
+
 def trained_path(folder: Path, cfg: Config) -> FlightPath:
     """The path a stage-2 run folder trained on: train.json's waypoints; for
     --paths random:K the first random path of the generation its best brain
     comes from (the last finished one while no best.json is written)."""
     try:
-        meta = json.loads((folder / "train.json").read_text())
+        meta = read_train_meta(folder)
         if "path" in meta:
             return FlightPath(str(meta["path"]["name"]), np.array(meta["path"]["waypoints"]))
-        spec, seed = str(meta["paths"]), int(meta["seed"])
-    except (OSError, ValueError, KeyError, TypeError, PathError) as e:
+        spec, seed = meta["paths"], meta["seed"]
+        if not spec.startswith("random:"):
+            return resolve(spec, cfg.stage2.path_glide_ratio)
+    except (RunDirError, PathError, KeyError, TypeError, ValueError) as e:
         raise RunDirError(f"run folder {folder}: no usable training path in train.json "
-                         f"({e}); pass --path") from None
-    if not spec.startswith("random:"):
-        return resolve(spec, cfg.stage2.path_glide_ratio)
+                          f"({e}); pass --path") from None
     if (folder / "best.json").exists():
         best = read_history(folder / "history.csv")["best"]
         g = len(best) - 1 - int(np.argmin(best[::-1]))  # the trainer keeps the later of ties
     else:
-        gens = sorted((folder / "generations").glob("gen_[0-9][0-9][0-9][0-9]*.json"))
-        g = int(gens[-1].stem.split("_")[1]) if gens else 0
+        numbers = generation_numbers(folder)
+        g = numbers[-1] if numbers else 0
     p = generation_paths(spec, cfg, seed, g)[0]
     return FlightPath(f"{spec}, generation {g}", p.waypoints)
+
+
+@dataclass
+class Population:
+    """A stage-1 run's last finished generation, as its checkpoint keeps it."""
+
+    generation: int
+    genomes: list[Genome]  # fittest first (ties: in population order)
+    fitness: list[float]   # of each, in that order
+
+
+def last_population(folder: Path, cfg: Config) -> Population:
+    """The population of a stage-1 run folder's newest usable checkpoint,
+    ranked; RunDirError when there is none or it does not fit `cfg`."""
+    doc, _ = RunDir.open(folder, "stage1").read_checkpoint("stage1")
+    try:
+        genomes = [Genome.from_dict(g, cfg.genome) for g in doc["population"]]
+        fitness = [float(f) for f in doc["fitness"]]
+        generation = int(doc["generation"])
+    except (GenomeError, KeyError, TypeError, ValueError) as e:
+        raise RunDirError(f"checkpoint in {folder} does not match this config: {e}") from None
+    if len(fitness) != len(genomes):
+        raise RunDirError(f"checkpoint in {folder} is inconsistent (population and fitness "
+                          "lengths disagree)")
+    order = sorted(range(len(genomes)), key=lambda k: (-fitness[k], k))
+    return Population(generation, [genomes[k] for k in order], [fitness[k] for k in order])
 
 
 

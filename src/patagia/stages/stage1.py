@@ -338,7 +338,7 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
     history: list[dict[str, Any]] = []
     evaluations = 0
     if resume:
-        run = RunDir.open(out, STAGE)
+        run = RunDir.open(out, STAGE, lock=True)  # the folder is ours until run.unlock()
         doc, warnings = run.read_checkpoint(STAGE)
         for w in warnings:
             print(f"patagia: warning: {w}; resuming from generation {doc['generation']} "
@@ -352,7 +352,7 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
             (out / "best.json").unlink(missing_ok=True)
             (out / "best.xml").unlink(missing_ok=True)
     else:
-        run = RunDir.create(out, STAGE, seed, overwrite=overwrite)
+        run = RunDir.create(out, STAGE, seed, overwrite=overwrite, lock=True)  # (locked, as above)
         init = (init or [])[:size]
         if init:
             write_atomic(out / "init.json", json.dumps([g.to_dict() for g in init]) + "\n")
@@ -400,6 +400,7 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
             state = Generation(number, off.population, kept + fresh)
             commit(state, time.perf_counter() - t0)
     best, record = _finish(run, state, cfg)
+    run.unlock()  # the run folder's lock, taken above
     return Evolution(run=run, best=best, best_record=record, history=history,
                      evaluations=evaluations)
 

@@ -104,7 +104,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
     if not resume and init is not None:  # and a brain that does not fit
         _check_init(init, genome, Layout.for_genome(genome, st.hidden_ratio))
     if resume:
-        run = RunDir.open(out, STAGE)
+        run = RunDir.open(out, STAGE, lock=True)  # the folder is ours until run.unlock()
         state, warnings = run.read_checkpoint(STAGE)
         for w in warnings:
             print(f"patagia: warning: {w}; using the previous checkpoint")
@@ -116,8 +116,8 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
         if "path" in meta:  # the training path as it was when the run started
             flight_path = FlightPath(meta["path"]["name"], np.array(meta["path"]["waypoints"]))
     else:
-        run = RunDir.create(out, STAGE, seed, overwrite=overwrite)
-        cfg.save(run.path / "config.toml")
+        run = RunDir.create(out, STAGE, seed, overwrite=overwrite, lock=True)  # (locked, as above)
+        write_atomic(run.path / "config.toml", cfg.dumps())
         meta = {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
                 "optimizer": st.optimizer}
         if init is not None:
@@ -228,6 +228,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
     from ..sim.develop import export_mjcf
 
     write_atomic(run.path / "best.xml", export_mjcf(genome, cfg))
+    run.unlock()  # the run folder's lock, taken above
     return {"best_fitness": best_f, "generations": generation, "history": history}
 
 
