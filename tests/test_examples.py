@@ -27,11 +27,11 @@ def _examples(kind: str) -> list[str]:
 def test_example_genomes_load_and_fly(name):
     """Every genome under examples/ is valid under the default ranges and flies
     (a few seconds, as the README's `simulate` would)."""
-    from patagia.sim.episode import fly_one
+    from patagia.sim.flight import fly_one
 
     cfg = Config()
     g = Genome.load(EXAMPLES / name, cfg.genome)
-    r = fly_one(develop(g, cfg), cfg, steps=40)
+    r = fly_one(develop(g, cfg), cfg, steps=40).result
     assert r.end_reason == "timeout" and r.time_aloft == pytest.approx(2.0)
 
 

@@ -17,6 +17,7 @@ from patagia.model.config import Config
 from patagia.model.genome import random_genome
 from patagia.sim.develop import develop
 from patagia.sim.episode import aero_params
+from patagia.sim.flight import fly_one
 from patagia.viz import plots
 
 HISTORY = """generation,best,mean,median,aloft,culled,blowups,seconds
@@ -212,7 +213,7 @@ def _flown(run, path_name: str = "left", steps: int = 80):
     brain = load_brain(str(run), cfg)
     creature = develop(brain.genome, cfg)
     path = builtin(path_name, cfg.stage2.path_glide_ratio)
-    return cfg, creature, path, plots.fly_brain(creature, cfg, brain, path, steps)
+    return cfg, creature, path, fly_one(creature, cfg, steps, brain, path)
 
 
 def test_plot_writes_every_figure_for_a_real_stage2_run_folder(stage2_run, capsys):
@@ -272,9 +273,9 @@ def test_plot_refuses_a_brain_of_another_creature(stage2_run, genome_file, tmp_p
 
 
 def test_outputs_figure_draws_the_recorded_outputs_targets_and_tail_pose(stage2_run):
-    cfg, creature, _, result = _flown(stage2_run)
-    rec = result.recording
-    fig = plots.outputs_figure(creature, result)
+    cfg, creature, _, flight = _flown(stage2_run)
+    rec = flight.result.recording
+    fig = plots.outputs_figure(creature, flight)
     ax_s, ax_p, ax_q, ax_t = fig.axes[:4]
     assert [creature.joint_names[a] for a in plots.output_dofs(creature)] == [
         "L0_theta", "R0_theta", "L0_psi", "R0_psi"]
@@ -298,7 +299,7 @@ def test_outputs_figure_draws_the_recorded_outputs_targets_and_tail_pose(stage2_
 
 def test_outputs_figure_shows_the_segment_that_moves(stage2_run):
     """A glider steering with its tip spars (segment 1) is shown by them."""
-    _, creature, _, result = _flown(stage2_run)
+    _, creature, _, _ = _flown(stage2_run)
     names = creature.joint_names
     targets = np.zeros((50, len(names)))
     assert plots.output_dofs(creature, targets) == plots.output_dofs(creature)  # none moves
@@ -312,11 +313,11 @@ def test_outputs_figure_shows_the_segment_the_network_moves(stage2_run):
     """A flapper's largest stroke is its own gait: where the network's wing
     outputs move, that segment is shown instead; with no output moving, the
     targets decide."""
-    _, creature, _, result = _flown(stage2_run)
+    _, creature, _, flight = _flown(stage2_run)
     names = creature.joint_names
     targets = np.zeros((50, len(names)))
     targets[:, names.index("L1_psi")] = np.sin(np.arange(50))  # the gait's stroke
-    outputs = np.zeros((50, len(result.recording["outputs"][0])))
+    outputs = np.zeros((50, flight.outputs.shape[1]))
     assert [names[a] for a in plots.output_dofs(creature, targets, outputs)][0] == "L1_theta"
     outputs[20:, 2 * names.index("R0_psi") + 1] = 0.3  # a phase output of the root
     assert [names[a] for a in plots.output_dofs(creature, targets, outputs)] == [
@@ -335,21 +336,21 @@ def test_output_window_is_where_the_shown_outputs_change():
     assert plots.output_window(time[:40], outputs[:40], [0], width=5.0) == (0.0, time[39])
 
 
-def test_brain_trajectory_draws_the_path_and_the_recorded_target(stage2_run):
-    cfg, _, path, result = _flown(stage2_run, "right", steps=60)
-    traj = plots.brain_trajectory(result, path, cfg)
-    rec = result.recording
-    np.testing.assert_array_equal(traj.target, rec["path_target"])
-    np.testing.assert_array_equal(traj.position, rec["qpos"][:, :3])
-    np.testing.assert_allclose(traj.path, path.world(cfg.sim.altitude))
-    fig = plots.trajectory_figure(traj)
+def test_flight_figure_draws_the_path_and_the_recorded_target(stage2_run):
+    cfg, _, path, flight = _flown(stage2_run, "right", steps=60)
+    rec = flight.result.recording
+    np.testing.assert_array_equal(flight.path_target, rec["path_target"])
+    np.testing.assert_array_equal(flight.position, rec["qpos"][:, :3])
+    np.testing.assert_allclose(flight.path_world, path.world(cfg.sim.altitude))
+    fig = plots.flight_figure(flight)
     top = fig.axes[0]
     drawn = {ln.get_label(): ln for ln in top.get_lines()}
     xy = np.column_stack([drawn["path"].get_xdata(), drawn["path"].get_ydata()])
     xy = xy[np.isfinite(xy).all(axis=1)]
     # the path as far as the box around the flight: on the path's first leg (y = 0)
     assert len(xy) > 10 and np.abs(xy[:, 1]).max() < 1e-9
-    assert xy[:, 0].max() <= max(traj.position[:, 0].max(), traj.target[:, 0].max()) * 1.2
+    assert xy[:, 0].max() <= max(flight.position[:, 0].max(),
+                                 flight.path_target[:, 0].max()) * 1.2
     assert "path 'right'" in fig._suptitle.get_text()
 
 

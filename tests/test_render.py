@@ -16,7 +16,9 @@ from patagia.model.config import Config
 from patagia.model.genome import Genome
 from patagia.sim.develop import develop
 from patagia.sim.episode import aero_params, core_brain, core_path
+from patagia.sim.flight import fly_one
 from patagia.viz import render
+from patagia.viz.meshes import prism
 
 W, H = 160, 120
 
@@ -57,7 +59,7 @@ def genome_file(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def flight(creature, cfg):
-    return render.fly_for_render(creature, cfg, steps=40)  # 2 s
+    return fly_one(creature, cfg, steps=40)  # 2 s
 
 
 @pytest.fixture(scope="module")
@@ -115,27 +117,6 @@ def test_no_backend_names_the_debian_packages_and_exits_2(monkeypatch, genome_fi
 
 
 # ------------------------------------------------------------- render model
-def test_tail_fan_matches_the_core_tail_patches(creature):
-    """Each half of the drawn fan has the centroid and normal of the C++ patch."""
-    tail = creature.genome.tail
-    for bend, twist, spread in ((tail.bend, 0.0, tail.spread), (-0.4, 0.3, 2.0),
-                                (0.5, -0.5, 0.6)):
-        tris = render.tail_fan(creature, bend=bend, twist=twist, spread=spread, slices=400)
-        core = creature.core.tail_patches(bend, twist, spread)
-        area = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
-                                    axis=1)
-        cent = tris.mean(axis=1)
-        side = np.cross(core["normal"][0], np.array([-math.cos(bend), 0, -math.sin(bend)]))
-        for k, sign in enumerate((-1, 1)):
-            half = np.sign((cent - creature.tail_vertex) @ side) == sign
-            c = (area[half, None] * cent[half]).sum(axis=0) / area[half].sum()
-            np.testing.assert_allclose(c, core["center"][k], atol=1e-4 * tail.radius)
-            np.testing.assert_allclose(area[half].sum(), core["area"][k], rtol=1e-4)
-        n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-        n /= np.linalg.norm(n, axis=1)[:, None]
-        np.testing.assert_allclose(n, np.broadcast_to(core["normal"][0], n.shape), atol=1e-12)
-
-
 def test_film_meshes_lie_on_the_films_in_their_child_frames(fr, creature):
     """The render model's film prisms, placed by MuJoCo, straddle each film."""
     import mujoco
@@ -150,7 +131,7 @@ def test_film_meshes_lie_on_the_films_in_their_child_frames(fr, creature):
         rot = np.zeros(9)
         mujoco.mju_quat2Mat(rot, m.geom_quat[g])
         placed = vert @ rot.reshape(3, 3).T + m.geom_pos[g]
-        expected = render._prism(np.asarray(film.vertices), render.FILM_THICKNESS)
+        expected = prism(np.asarray(film.vertices), render.FILM_THICKNESS)
         d = np.linalg.norm(placed[:, None, :] - expected[None, :, :], axis=2)
         assert d.min(axis=1).max() < 1e-6 and d.min(axis=0).max() < 1e-6
 
@@ -370,7 +351,7 @@ def test_a_brain_flight_draws_the_recorded_tail_pose(creature, cfg, brain_file):
 
     brain = load_brain(str(brain_file), cfg)
     path = builtin("left", cfg.stage2.path_glide_ratio)
-    flight = render.fly_for_render(creature, cfg, 30, brain=brain, path=path)
+    flight = fly_one(creature, cfg, 30, brain=brain, path=path)
     s = episode_settings(cfg, steps=30, record=True)
     s.check_time, s.abort_on_heading_failure = 30 * cfg.sim.control_dt, False
     rec = fly([creature], s, 1, [core_brain(brain.layout, brain.weights)],

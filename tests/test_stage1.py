@@ -413,7 +413,7 @@ def test_a_blow_up_loses_all_energy_height_under_the_energy_term():
     error has eq. 11 = 0: neither may look like energy held. Scored from their
     recordings they did, and an energy run bred blowing-up creatures."""
     from patagia.sim.develop import develop
-    from patagia.sim.episode import fly_one
+    from patagia.sim.flight import fly_one
     from patagia.stages.stage1 import score
 
     cfg = Config()
@@ -431,7 +431,7 @@ def test_a_blow_up_loses_all_energy_height_under_the_energy_term():
     cfg.apply_overrides(["servo.torque_limit=1e6", "servo.omega=1e4"])
     rng = np.random.default_rng(0)
     for _ in range(2):
-        r = fly_one(develop(random_genome(rng, cfg.genome), cfg), cfg, steps=50, record=True)
+        r = fly_one(develop(random_genome(rng, cfg.genome), cfg), cfg, steps=50).result
         rec = score(r, cfg)
         assert r.end_reason == rec["end_reason"] == "blowup"
         assert rec["fitness"] == pytest.approx(rec["eq11"] + all_lost)

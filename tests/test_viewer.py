@@ -20,12 +20,12 @@ import pytest
 
 from patagia import cli
 from patagia.cli import view as view_command
-from patagia.errors import UsageError
 from patagia.model.brain import Brain, Layout
 from patagia.model.config import Config
 from patagia.model.genome import random_genome
 from patagia.model.paths import builtin
 from patagia.sim.develop import develop
+from patagia.sim.flight import fly_one
 from patagia.viz import viewer
 
 CHROMIUM = "/usr/bin/chromium"
@@ -46,31 +46,36 @@ def creature(cfg):
 
 @pytest.fixture(scope="module")
 def flight(creature, cfg):
-    return viewer.fly_recorded(creature, cfg, steps=40)
+    return fly_one(creature, cfg, steps=40)
+
+
+@pytest.fixture(scope="module")
+def poses(creature, flight):
+    return viewer.body_poses(creature, flight)
 
 
 # ------------------------------------------------------------ flight, geometry
-def test_frames_are_mujoco_kinematics_of_the_recorded_qpos(creature, flight):
+def test_frames_are_mujoco_kinematics_of_the_recorded_qpos(creature, flight, poses):
     rec = flight.result.recording
-    assert flight.frames == len(rec["time"]) == 41
+    assert flight.rows == len(rec["time"]) == len(poses.pos) == 41
     data = mujoco.MjData(creature.model)
     for k in (0, 17, 40):
         data.qpos[:] = rec["qpos"][k]
         mujoco.mj_kinematics(creature.model, data)
-        np.testing.assert_allclose(flight.body_pos[k], data.xpos, atol=1e-12)
-        np.testing.assert_allclose(flight.body_quat[k], data.xquat, atol=1e-12)
-        np.testing.assert_allclose(flight.com[k], data.xipos[1], atol=1e-12)
+        np.testing.assert_allclose(poses.pos[k], data.xpos, atol=1e-12)
+        np.testing.assert_allclose(poses.quat[k], data.xquat, atol=1e-12)
+        np.testing.assert_allclose(poses.com[k], data.xipos[1], atol=1e-12)
     # the flight moves: +x at about the start speed
-    assert flight.com[-1, 0] - flight.com[0, 0] == pytest.approx(50.0 * 2.0, rel=0.2)
+    assert poses.com[-1, 0] - poses.com[0, 0] == pytest.approx(50.0 * 2.0, rel=0.2)
     # without a brain the tail holds the genome's pose all along
     t = creature.genome.tail
     np.testing.assert_array_equal(flight.tail, np.tile([t.bend, 0.0, t.spread], (41, 1)))
 
 
-def test_nested_body_frames_recompose_the_world_poses(creature, flight):
+def test_nested_body_frames_recompose_the_world_poses(creature, poses):
     model = creature.model
     parent = model.body_parentid
-    lpos, lquat = viewer.local_poses(parent, flight.body_pos, flight.body_quat)
+    lpos, lquat = viewer.local_poses(parent, poses.pos, poses.quat)
     # hinges at the body origins: a wing body never moves in its parent's frame
     np.testing.assert_allclose(lpos[:, 2:], np.broadcast_to(model.body_pos[2:], lpos[:, 2:].shape),
                                atol=1e-12)
@@ -78,39 +83,13 @@ def test_nested_body_frames_recompose_the_world_poses(creature, flight):
         for b in range(2, model.nbody):
             p = parent[b]
             rp = np.zeros(9)
-            mujoco.mju_quat2Mat(rp, flight.body_quat[k, p])
+            mujoco.mju_quat2Mat(rp, poses.quat[k, p])
             rp = rp.reshape(3, 3)
-            np.testing.assert_allclose(flight.body_pos[k, p] + rp @ lpos[k, b],
-                                       flight.body_pos[k, b], atol=1e-12)
+            np.testing.assert_allclose(poses.pos[k, p] + rp @ lpos[k, b],
+                                       poses.pos[k, b], atol=1e-12)
             q = np.zeros(4)
-            mujoco.mju_mulQuat(q, flight.body_quat[k, p], lquat[k, b])
-            assert abs(abs(q @ flight.body_quat[k, b]) - 1.0) < 1e-12
-
-
-def test_tail_fan_has_the_core_tail_patches_centres_and_normal(creature):
-    for bend, twist, spread in ((0.1, 0.0, 1.0), (-0.3, 0.4, 2.0), (0.25, -0.2, 0.6)):
-        tris = viewer.tail_triangles(creature, bend, twist, spread, slices=400)
-        core = creature.core.tail_patches(bend, twist, spread)
-        normal = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-        area = 0.5 * np.linalg.norm(normal, axis=1)
-        unit = normal / (2 * area[:, None])
-        np.testing.assert_allclose(unit, np.broadcast_to(core["normal"][0], unit.shape),
-                                   atol=1e-9)
-        centroid = tris.mean(axis=1)
-        half = len(tris) // 2
-        # side = normal x midline; the core's patch sgn=-1 is the half towards -side
-        for k, part in enumerate((slice(0, half), slice(half, None))):
-            c = (area[part, None] * centroid[part]).sum(0) / area[part].sum()
-            np.testing.assert_allclose(c, core["center"][k], atol=2e-5)
-            assert area[part].sum() == pytest.approx(core["area"][k], rel=1e-4)
-
-
-def test_capsule_mesh_spans_the_capsule(creature):
-    verts, faces = viewer.capsule_mesh(0.05, 0.4)
-    assert faces.max() < len(verts)
-    np.testing.assert_allclose(verts[:, 2].min(), -0.45, atol=1e-12)
-    np.testing.assert_allclose(verts[:, 2].max(), 0.45, atol=1e-12)
-    np.testing.assert_allclose(np.hypot(verts[:, 0], verts[:, 1]).max(), 0.05, atol=1e-12)
+            mujoco.mju_mulQuat(q, poses.quat[k, p], lquat[k, b])
+            assert abs(abs(q @ poses.quat[k, b]) - 1.0) < 1e-12
 
 
 def test_brain_flight_carries_path_target_and_tail_pose(creature, cfg):
@@ -119,10 +98,10 @@ def test_brain_flight_carries_path_target_and_tail_pose(creature, cfg):
     w = np.random.default_rng(1).normal(0.0, 0.3, layout.n_weights)
     brain = Brain(g, layout, w)
     path = builtin("left", cfg.stage2.path_glide_ratio)
-    f = viewer.fly_recorded(creature, cfg, 30, brain, path)
+    f = fly_one(creature, cfg, 30, brain, path)
     rec = f.result.recording
-    np.testing.assert_array_equal(f.target, rec["path_target"][:f.frames])
-    np.testing.assert_allclose(f.path, path.world(cfg.sim.altitude))
+    np.testing.assert_array_equal(f.path_target, rec["path_target"])
+    np.testing.assert_allclose(f.path_world, path.world(cfg.sim.altitude))
     # the tail pose follows the brain's tail outputs within the genome ranges
     r = cfg.genome
     assert np.all((f.tail[:, 0] >= r.tail_bend[0]) & (f.tail[:, 0] <= r.tail_bend[1]))
@@ -131,7 +110,7 @@ def test_brain_flight_carries_path_target_and_tail_pose(creature, cfg):
     assert f.tail[5, 1] == pytest.approx(o[1] * max(map(abs, r.tail_twist)))
     assert np.ptp(f.tail[:, 0]) > 0  # it moves
     # what is shown is the pose the C++ loop recorded, row by row
-    np.testing.assert_array_equal(f.tail, rec["tail_pose"][:f.frames])
+    np.testing.assert_array_equal(f.tail, rec["tail_pose"])
 
 
 def test_scene_handles_follow_the_shown_frame(creature, cfg):
@@ -146,16 +125,16 @@ def test_scene_handles_follow_the_shown_frame(creature, cfg):
     try:
         v = viewer.Viewer(server, cfg, 40, brain, path, None, playing=False)
         v.load(g)
-        f = v.flight
+        f, com = v.flight, v.poses.com
         assert v.time.max == pytest.approx(f.time[-1])
         spreads = set()
         for k in (0, 12, 25, 40):
             v.time.value = round(k * cfg.sim.control_dt, 9)  # as the slider does
             assert v.shown == k
-            np.testing.assert_allclose(v.world.position, -f.com[k], atol=1e-9)
+            np.testing.assert_allclose(v.world.position, -com[k], atol=1e-9)
             for b, h in v.body_frames.items():
                 np.testing.assert_allclose(h.wxyz, v.local_quat[k, b], atol=1e-6)
-            np.testing.assert_allclose(v.target.position, f.target[k], atol=1e-9)
+            np.testing.assert_allclose(v.target.position, f.path_target[k], atol=1e-9)
             assert sum(h.visible for h in v.trail_chunks) == k // viewer.TRAIL_CHUNK
             assert f"t = {f.time[k]:.2f} s" in v.status.content
             spreads.add(float(np.ptp(v.tail_mesh.vertices[:, 1])))
@@ -193,18 +172,31 @@ def test_run_folder_offers_each_generation_and_the_last_population(tmp_path, cfg
         choices.population[3].to_dict()
 
 
-def test_stage2_run_folder_flies_its_brain_on_its_training_path(tmp_path, cfg):
+def test_stage2_run_folder_flies_its_brain_on_its_training_path(tmp_path, cfg, monkeypatch):
+    """`patagia view RUN` of a stage-2 run: its best brain on the path it trained on
+    (for --paths random:K its best generation's path, as `patagia plot` flies it)."""
+    from patagia import runs
+
+    served = []
+    monkeypatch.setattr(view_command, "serve", lambda *a, **k: served.append(a))
     g = tmp_path / "g.json"
     g.write_text(random_genome(np.random.default_rng(SEED), cfg.genome).to_json())
-    small = ["--set", "stage2.population=4", "--set", "stage2.generations=1",
+    small = ["--set", "stage2.population=4", "--set", "stage2.generations=2",
              "--set", "stage2.steps=20"]
-    assert cli.main(["train", "--creature", str(g), "--path", "zigzag", "--out",
-                     str(tmp_path / "one"), "--quiet", *small]) == 0
-    assert view_command._trained_path(tmp_path / "one") == "zigzag"
-    assert cli.main(["train", "--creature", str(g), "--paths", "random:2", "--out",
-                     str(tmp_path / "many"), "--quiet", *small]) == 0
-    with pytest.raises(UsageError, match="pass --path"):
-        view_command._trained_path(tmp_path / "many")
+    for name, paths in (("one", ["--path", "zigzag"]), ("many", ["--paths", "random:2"])):
+        run = tmp_path / name
+        assert cli.main(["train", "--creature", str(g), *paths, "--out", str(run), "--quiet",
+                         *small]) == 0
+        assert cli.main(["view", str(run)]) == 0
+        genome, run_cfg, steps, _, _, brain, path, choices = served[-1]
+        assert genome.to_dict() == brain.genome.to_dict()
+        np.testing.assert_array_equal(brain.weights, runs.load_brain(str(run), cfg).weights)
+        np.testing.assert_array_equal(path.waypoints,
+                                      runs.trained_path(run, run_cfg).waypoints)
+        assert steps == 20 and choices is None
+    zigzag = builtin("zigzag", cfg.stage2.path_glide_ratio)
+    np.testing.assert_array_equal(served[0][6].waypoints, zigzag.waypoints)
+    assert served[1][6].name.startswith("random:2, generation ")
 
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, cfg):

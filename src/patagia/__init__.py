@@ -10,7 +10,8 @@ The public API, for use from Python (docs/api.md shows it at work):
 - `FlightPath`, `builtin_path`, `random_path`, `load_path`: paths to follow
   (`patagia.model.paths`).
 - `develop(genome, cfg)`: the MuJoCo model of a genome (`patagia.sim.develop`).
-- `fly(creature, cfg, steps, ...)`: one flight, its `Result` (`patagia.sim.episode`).
+- `fly(creature, cfg, steps, ...)`: one flight, recorded: a `Flight` (its `Result`
+  and every control step's state, `patagia.sim.flight`).
 - `evolve(cfg, out, ...)`: stage 1 into a run folder (`patagia.stages.stage1`).
 - `train(cfg, genome, paths, out, ...)`: stage 2 into a run folder (`patagia.stages.stage2`).
 
@@ -37,7 +38,8 @@ _API = {
     "InputError": ("patagia.errors", "InputError"),
     "develop": ("patagia.sim.develop", "develop"),
     "Result": ("patagia.sim.episode", "Result"),
-    "fly": ("patagia.sim.episode", "fly_one"),
+    "Flight": ("patagia.sim.flight", "Flight"),
+    "fly": ("patagia.sim.flight", "fly_one"),
     "evolve": ("patagia.stages.stage1", "evolve"),
     "train": ("patagia.stages.stage2", "train"),
 }

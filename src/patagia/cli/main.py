@@ -41,25 +41,26 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from ..sim.develop import develop
-    from ..sim.episode import fly_one
+    from ..sim.flight import FlightError, fly_one
 
     cfg = command_config(args, args.genome)
     if args.seconds is not None and not args.seconds > 0:
         raise UsageError(f"--seconds {args.seconds}: expected a positive number")
     genome, brain, path, steps = flight_request(args, cfg)
-    record = args.record is not None
-    if record and Path(args.record).suffix.lower() not in (".csv", ".npz"):
+    if args.record is not None and Path(args.record).suffix.lower() not in (".csv", ".npz"):
         raise UsageError(f"--record {args.record}: expected a .csv or .npz file name")
     creature = develop(genome, cfg)
-    result = fly_one(creature, cfg, steps, record=record, aero=False if args.no_aero else None,
-                     brain=brain, path=path)
-    if result.error:
-        print(f"patagia: simulation failed: {result.error}", file=sys.stderr)
+    try:
+        flight = fly_one(creature, cfg, steps, brain=brain, path=path,
+                         aero=False if args.no_aero else None)
+    except FlightError as e:
+        print(f"patagia: {e}", file=sys.stderr)
         return 1
-    if record:
+    if args.record is not None:
         from ..sim.recording import save_recording
 
-        save_recording(args.record, creature, result.recording)
+        save_recording(args.record, creature, flight)
+    result = flight.result
     metrics = result.metrics()
     if brain is not None:
         metrics.update(result.path_metrics())
@@ -117,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     si.add_argument("genome", help="genome JSON file or run folder (flies its best)")
     si.add_argument("--seconds", type=float, help="flight length (default: 500 steps = 25 s)")
     si.add_argument("--no-aero", action="store_true", help="switch aerodynamics off")
-    si.add_argument("--record", metavar="FILE", help="write the per-step trajectory (.csv/.npz)")
+    si.add_argument("--record", metavar="FILE", help="write the flight, step by step (.csv/.npz)")
     si.add_argument("--json", action="store_true", help="print one JSON object")
     si.add_argument("--brain", help="stage-2 brain file or run folder")
     si.add_argument("--path", help="path to follow with --brain: built-in name or file")

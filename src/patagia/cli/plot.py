@@ -39,7 +39,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers: Any, common: Any) -> None:
     p = subparsers.add_parser(
-        "plot", help="figures: lift/drag coefficients, controller signals, trajectory, "
+        "plot", help="figures: lift/drag coefficients, controller signals, flight, "
                      "fitness history; stage 2: network outputs, flight against the path")
     p.add_argument("genome", metavar="RUN_OR_GENOME", nargs="+",
                    help="genome JSON file or run folder (a stage-2 run folder: its brain "

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
 from ..errors import UsageError
-from ..viz.render import STRIP_EVERY, choose_gl_backend, fly_for_render, render_still, render_video
+from ..viz.render import STRIP_EVERY, choose_gl_backend, render_still, render_video
 from .common import command_config, flight_request
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -43,24 +44,29 @@ def cmd_render(args: argparse.Namespace) -> int:
 
     choose_gl_backend()  # before MuJoCo's rendering is touched
     from ..sim.develop import develop
+    from ..sim.flight import FlightError, fly_one
 
     cfg = command_config(args, args.genome)
     genome, brain, path, steps = flight_request(args, cfg)
     creature = develop(genome, cfg)
-    flight = fly_for_render(creature, cfg, steps, brain=brain, path=path)
+    try:
+        flight = fly_one(creature, cfg, steps, brain=brain, path=path).sound()
+    except FlightError as e:
+        print(f"patagia: {e}", file=sys.stderr)
+        return 1
+    end = flight.result.end_reason
     films = not args.no_films
     if still:
         render_still(creature, cfg, flight, out, width, height,
                      at=None if strip else args.frame, every=args.every, films=films,
                      forces=args.forces)
         what = "strip" if strip else f"frame at {args.frame:g} s"
-        print(f"wrote {out} ({what}, {width}x{height}, flight {flight.time[-1]:.2f} s, "
-              f"{flight.end_reason})")
+        print(f"wrote {out} ({what}, {width}x{height}, flight {flight.time[-1]:.2f} s, {end})")
     else:
         n = render_video(creature, cfg, flight, out, width, height, args.fps,
                          forces=args.forces, films=films)
         print(f"wrote {out} ({n} frames, {width}x{height} at {args.fps:g} fps, flight "
-              f"{flight.time[-1]:.2f} s, {flight.end_reason})")
+              f"{flight.time[-1]:.2f} s, {end})")
     return 0
 
 

@@ -3,28 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from ..errors import UsageError
-from ..runs import load_brain, load_creature_genome, run_stage
-from ..viz.viewer import ViewerError, run_choices, serve
+from ..runs import load_brain, load_creature_genome, run_stage, trained_path
+from ..viz.viewer import run_choices, serve
 from .common import command_config
 
 
-def _trained_path(folder: Path) -> str:
-    """The path a stage-2 run was trained on, when it was one path."""
-    try:
-        spec = str(json.loads((folder / "train.json").read_text())["paths"])
-    except (OSError, ValueError, KeyError, TypeError):
-        spec = ""
-    if not spec or spec.startswith("random:"):
-        raise UsageError(f"run folder {folder} was not trained on one path: pass --path")
-    return spec
-
-
 def cmd_view(args: argparse.Namespace) -> int:
+    from ..model.paths import resolve
+    from ..sim.flight import FlightError
+
     if args.seconds is not None and not args.seconds > 0:
         raise UsageError(f"--seconds {args.seconds}: expected a positive number")
     if not 1 <= args.port <= 65535:
@@ -33,17 +24,14 @@ def cmd_view(args: argparse.Namespace) -> int:
     stage = run_stage(source) if source.is_dir() else None
     cfg = command_config(args, str(source) if stage is not None else None)
     brain = path = choices = None
-    brain_source, path_spec = args.brain, args.path
-    if stage == "stage2":  # a stage-2 run folder: its brain flies its creature
-        brain_source = brain_source or str(source)
-        path_spec = path_spec or _trained_path(source)
-    if brain_source or path_spec:
-        from ..model.paths import resolve
-
-        if not (brain_source and path_spec):
+    # a stage-2 run folder: its brain flies its training path (unless --brain/--path)
+    brain_source = args.brain or (str(source) if stage == "stage2" else None)
+    if brain_source or args.path:
+        if not (brain_source and (args.path or stage == "stage2")):
             raise UsageError("--brain and --path go together")
+        path = resolve(args.path, cfg.stage2.path_glide_ratio) if args.path else \
+            trained_path(source, cfg)
         brain = load_brain(brain_source, cfg)
-        path = resolve(path_spec, cfg.stage2.path_glide_ratio)
         genome = brain.genome
         if stage != "stage2":
             mine = load_creature_genome(args.source, cfg)
@@ -53,10 +41,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     else:
         genome = load_creature_genome(args.source, cfg)
         if stage == "stage1":
-            try:
-                choices = run_choices(source, cfg)
-            except ViewerError as e:
-                raise UsageError(str(e)) from None
+            choices = run_choices(source, cfg)
             genome = choices.genome(choices.generation_labels()[0], "best", cfg)
     default_steps = cfg.stage2.steps if brain else cfg.fitness.steps
     steps = default_steps if args.seconds is None else \
@@ -64,7 +49,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     try:
         serve(genome, cfg, steps, args.host, args.port, brain, path, choices,
               playing=not args.paused, announce=lambda line: print(line, flush=True))
-    except ViewerError as e:
+    except FlightError as e:
         print(f"patagia: {e}", file=sys.stderr)
         return 1
     return 0

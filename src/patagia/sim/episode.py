@@ -147,16 +147,3 @@ def core_brain(layout: Layout, weights: np.ndarray) -> _core.Brain:
     return _core.Brain(layout.n_in, layout.n_hidden, layout.n_out, np.ascontiguousarray(w1),
                        np.ascontiguousarray(w2))
 
-
-def fly_one(creature: Creature, cfg: Config, steps: int, record: bool = False,
-            aero: bool | None = None, brain=None, path=None) -> Result:
-    """One flight as a user watches it (simulate, render, plot, view): with a
-    stage-2 `brain` (brain.Brain) on `path` (paths.Path), heading failures are
-    reported all along but never end the flight."""
-    settings = episode_settings(cfg, steps=steps, record=record, aero=aero)
-    if brain is None:
-        return fly([creature], settings)[0]
-    settings.check_time = steps * cfg.sim.control_dt
-    settings.abort_on_heading_failure = False
-    return fly([creature], settings, 1, [core_brain(brain.layout, brain.weights)],
-               [core_path(path, cfg)])[0]

@@ -13,35 +13,38 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_open
 from .develop import Creature
+from .flight import Flight
 
 
-def recording_table(creature: Creature, rec: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
-    qpos, qvel, target = rec["qpos"], rec["qvel"], rec["target"]
+def recording_table(creature: Creature, flight: Flight) -> tuple[list[str], np.ndarray]:
+    """The column names and the (T, columns) table of a flight of `creature`."""
     m = creature.model
     joints = m.actuator_trnid[:, 0]
     cols = ["time", "x", "y", "z", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz"]
-    data = [rec["time"][:, None], qpos[:, :7], qvel[:, :6]]
+    data = [flight.time[:, None], flight.qpos[:, :7], flight.qvel[:, :6]]
     cols += list(creature.joint_names)
-    data.append(qpos[:, m.jnt_qposadr[joints]])
+    data.append(flight.qpos[:, m.jnt_qposadr[joints]])
     cols += [f"{n}_target" for n in creature.joint_names]
-    data.append(target)
-    energy = rec["energy"] if m.opt.enableflags & 2 else np.full(len(rec["time"]), np.nan)
+    data.append(flight.joint_target)
+    energy = flight.energy if m.opt.enableflags & 2 else np.full(flight.rows, np.nan)
     cols.append("energy")
     data.append(energy[:, None])
     return cols, np.hstack(data)
 
 
-def save_recording(path: str | Path, creature: Creature, rec: dict[str, np.ndarray]) -> None:
-    cols, table = recording_table(creature, rec)
+def save_recording(path: str | Path, creature: Creature, flight: Flight) -> None:
+    """`flight` as a table in a .npz (columns, data) or .csv file (written atomically)."""
+    cols, table = recording_table(creature, flight)
     p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
     if p.suffix.lower() == ".npz":
-        with open(tmp, "wb") as f:
+        with atomic_open(p, "wb") as f:
             np.savez(f, columns=np.array(cols), data=table)
     else:
-        np.savetxt(tmp, table, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
-    tmp.replace(p)
+        with atomic_open(p, "w") as f:
+            np.savetxt(f, table, delimiter=",", header=",".join(cols), comments="",
+                       fmt="%.10g")
 
 
 def load_recording(path: str | Path) -> tuple[list[str], np.ndarray]:

@@ -1,6 +1,6 @@
 """`patagia plot`: figures of a creature or a run folder with matplotlib (Agg):
 the lift and drag coefficients (the paper's Fig. 8), the controller signals
-(Fig. 6), the flown trajectory, and a run's fitness over generations; for a
+(Fig. 6), the flight (top, side and 3D), and a run's fitness over generations; for a
 stage-2 brain on a path also the network outputs beside the joint targets
 they make (Fig. 15), the flight against the path, and the path fitness,
 check time and groups over generations; and several runs of one stage compared
@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import InputError
+from ..files import atomic_open
 from ..runs import load_brain, load_creature_genome, read_history, run_stage, trained_path
 
 if TYPE_CHECKING:
@@ -26,11 +27,11 @@ if TYPE_CHECKING:
     from ..model.genome import Genome
     from ..model.paths import FlightPath
     from ..sim.develop import Creature
-    from ..sim.episode import Result
+    from ..sim.flight import Flight
 
-FIGURES = ("coefficients", "controller", "trajectory")  # for every creature
-RUN_FIGURES = ("fitness",)                                # for a stage-1 run folder
-BRAIN_FIGURES = ("outputs",)   # a brain on a path: and its trajectory against the path
+FIGURES = ("coefficients", "controller", "flight")  # for every creature
+RUN_FIGURES = ("fitness",)                            # for a stage-1 run folder
+BRAIN_FIGURES = ("outputs",)   # a brain on a path: and its flight against the path
 STAGE2_RUN_FIGURES = ("path_fitness",)                    # for a stage-2 run folder
 
 
@@ -123,64 +124,7 @@ def controller_figure(creature: Creature) -> Figure:
     return fig
 
 
-# -------------------------------------------------------------- trajectory
-@dataclass
-class Trajectory:
-    """A flown path: time (T,), position (T, 3) of the fuselage, and how it
-    ended; a brain's flight also has the path it follows (N, 3, world) and
-    its target point at each row (T, 3), and a summary of how it followed."""
-
-    time: np.ndarray
-    position: np.ndarray
-    end_reason: str
-    path: np.ndarray | None = None
-    target: np.ndarray | None = None
-    summary: str = ""
-
-
-def _sound_rows(qpos: np.ndarray) -> int:
-    """Rows before a blow-up leaves non-finite or huge values (at least one)."""
-    sound = np.all(np.isfinite(qpos), axis=1) & np.all(np.abs(qpos) < 1e7, axis=1)
-    return max(1, len(qpos) if sound.all() else int(np.argmin(sound)))
-
-
-def fly_trajectory(creature: Creature, cfg: Config, steps: int | None = None) -> Trajectory:
-    from ..sim.episode import episode_settings, fly
-
-    result = fly([creature], episode_settings(cfg, steps=steps, record=True))[0]
-    if result.error or result.recording is None:
-        raise RuntimeError(f"simulation failed: {result.error or 'no recording'}")
-    rec = result.recording
-    n = _sound_rows(np.asarray(rec["qpos"]))
-    return Trajectory(time=np.asarray(rec["time"])[:n],
-                      position=np.asarray(rec["qpos"])[:n, :3], end_reason=result.end_reason)
-
-
-def fly_brain(creature: Creature, cfg: Config, brain: Brain, path: FlightPath,
-              steps: int | None = None) -> Result:
-    """The whole flight of `brain` on `path`, recorded, as `patagia simulate
-    --brain --path` flies it: heading failures are reported, never aborted."""
-    from ..sim.episode import fly_one
-
-    steps = cfg.stage2.steps if steps is None else steps
-    result = fly_one(creature, cfg, steps, record=True, brain=brain, path=path)
-    if result.error or result.recording is None:
-        raise RuntimeError(f"simulation failed: {result.error or 'no recording'}")
-    return result
-
-
-def brain_trajectory(result: Result, path: FlightPath, cfg: Config) -> Trajectory:
-    rec = result.recording
-    assert rec is not None
-    n = _sound_rows(np.asarray(rec["qpos"]))
-    summary = (f"path {path.name!r}: {result.completion:.0%} completed, mean distance "
-               f"{result.mean_path_distance:.1f} m, {result.group.replace('_', ' ')}, "
-               f"path fitness {result.path_fitness:.4g}")
-    return Trajectory(time=np.asarray(rec["time"])[:n], position=np.asarray(rec["qpos"])[:n, :3],
-                      end_reason=result.end_reason, path=path.world(cfg.sim.altitude),
-                      target=np.asarray(rec["path_target"])[:n], summary=summary)
-
-
+# ------------------------------------------------------------------ flight
 def _densify(points: np.ndarray, step: float) -> np.ndarray:
     """A polyline resampled about every `step` metres (its corners kept)."""
     out = [points[:1]]
@@ -197,24 +141,26 @@ def _inside(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return p
 
 
-def trajectory_figure(traj: Trajectory) -> Figure:
-    """Top (x-y), side (x-z) and 3D views of the fuselage's path; with a path
-    (a brain's flight) also the path to follow and the target point's track."""
+def flight_figure(flight: Flight) -> Figure:
+    """Top (x-y), side (x-z) and 3D views of where the fuselage flew (a sound
+    flight: Flight.sound()); for a brain's flight also the path to follow and
+    the target point's track."""
     plt = _pyplot()
-    p = traj.position
+    p = flight.position
+    r = flight.result
     fig = plt.figure(figsize=(13.5, 4.8), layout="constrained")
     top = fig.add_subplot(1, 3, 1)
     side = fig.add_subplot(1, 3, 2)
     view = fig.add_subplot(1, 3, 3, projection="3d")
-    shown = p if traj.target is None else np.vstack([p, traj.target])
+    shown = p if flight.path_target is None else np.vstack([p, flight.path_target])
     span = max(float(np.ptp(shown, axis=0).max()), 1.0)
     mid = (shown.max(axis=0) + shown.min(axis=0)) / 2
     half = np.maximum(np.ptp(shown, axis=0) / 2, 0.1 * span) * 1.08
     lo, hi = mid - half, mid + half
     path = target = None
-    if traj.path is not None:  # the path as far as the box around the flight shows it
-        path = _inside(_densify(traj.path, span / 200), lo, hi)
-        target = traj.target
+    if flight.path is not None:  # the path as far as the box around the flight shows it
+        path = _inside(_densify(flight.path_world, span / 200), lo, hi)
+        target = flight.path_target
     sight = None
     if target is not None:  # a few lines of sight from the creature to its target point
         every = max(1, len(p) // 16)
@@ -228,7 +174,7 @@ def trajectory_figure(traj: Trajectory) -> Figure:
             for a, b in sight:
                 ax.plot([a[i], b[i]], [a[j], b[j]], color="tab:red", lw=0.6, alpha=0.3,
                         zorder=2)
-        sc = ax.scatter(p[:, i], p[:, j], c=traj.time, s=4, cmap="plasma", zorder=3)
+        sc = ax.scatter(p[:, i], p[:, j], c=flight.time, s=4, cmap="plasma", zorder=3)
         ax.plot(p[:, i], p[:, j], color="0.5", lw=0.6, zorder=3)
         ax.set_title(name)
         ax.grid(alpha=0.3)
@@ -247,7 +193,7 @@ def trajectory_figure(traj: Trajectory) -> Figure:
                      alpha=0.35, linewidths=0)
     view.plot(p[:, 0], p[:, 1], p[:, 2], color="tab:purple", lw=1.5)
     view.scatter(*p[0], color="tab:green", s=20, label="start")
-    view.scatter(*p[-1], color="tab:red", s=20, label=f"end ({traj.end_reason})")
+    view.scatter(*p[-1], color="tab:red", s=20, label=f"end ({r.end_reason})")
     view.set_xlim(lo[0], hi[0])
     view.set_ylim(lo[1], hi[1])
     view.set_zlim(lo[2], hi[2])
@@ -257,9 +203,13 @@ def trajectory_figure(traj: Trajectory) -> Figure:
     view.set_box_aspect(None, zoom=0.82)  # room for the axis labels
     view.legend(fontsize=7, loc="upper left")
     fig.colorbar(sc, ax=side, label="time (s)", shrink=0.85)
-    title = (f"Flight: {traj.time[-1]:.1f} s, {traj.end_reason}, "
+    title = (f"Flight: {flight.time[-1]:.1f} s, {r.end_reason}, "
              f"{p[-1, 0] - p[0, 0]:.0f} m forward, {p[-1, 2] - p[0, 2]:+.0f} m height change")
-    fig.suptitle(title + (f"\n{traj.summary}" if traj.summary else ""))
+    if flight.path is not None:
+        title += (f"\npath {flight.path.name!r}: {r.completion:.0%} completed, mean distance "
+                  f"{r.mean_path_distance:.1f} m, {r.group.replace('_', ' ')}, "
+                  f"path fitness {r.path_fitness:.4g}")
+    fig.suptitle(title)
     return fig
 
 
@@ -322,18 +272,14 @@ def output_window(time: np.ndarray, outputs: np.ndarray, dofs: list[int],
     return float(time[k]), float(time[k] + width)
 
 
-def outputs_figure(creature: Creature, result: Result, width: float = OUTPUT_WINDOW) -> Figure:
+def outputs_figure(creature: Creature, flight: Flight, width: float = OUTPUT_WINDOW) -> Figure:
     """The paper's Fig. 15: the network's scaling and phase outputs of a few
     wing DOFs over time above the joint targets they produce, and the tail
-    pose in force (tail outputs act every control step)."""
+    pose in force (tail outputs act every control step); of a brain's sound
+    flight (Flight.sound())."""
     plt = _pyplot()
-    rec = result.recording
-    assert rec is not None
-    n = _sound_rows(np.asarray(rec["qpos"]))
-    time = np.asarray(rec["time"])[:n]
-    outputs = np.asarray(rec["outputs"])[:n]
-    targets = np.asarray(rec["target"])[:n]
-    tail = np.asarray(rec["tail_pose"])[:n]
+    assert flight.outputs is not None, "a brain's flight"
+    time, outputs, targets, tail = flight.time, flight.outputs, flight.joint_target, flight.tail
     dofs = output_dofs(creature, targets, outputs)
     t0, t1 = output_window(time, outputs, dofs, width)
     keep = (time >= t0 - 1e-9) & (time <= t1 + 1e-9)
@@ -668,26 +614,24 @@ def write_figures(source: str, cfg: Config, out: Path, svg: bool = False,
     """Every figure for a genome file or run folder (with a brain on a path:
     the stage-2 figures) into `out`; the paths written."""
     from ..sim.develop import develop
+    from ..sim.flight import fly_one
 
     what = plot_source(source, cfg, brain, path)
     creature = develop(what.genome, cfg)
     steps = None if seconds is None else max(1, round(seconds / cfg.sim.control_dt))
+    flown: list[Flight] = []
+
+    def flight() -> Flight:  # flown once for every figure of it; the part before a blow-up
+        if not flown:
+            flown.append(fly_one(creature, cfg, steps, what.brain, what.path).sound())
+        return flown[0]
+
     figures: dict[str, Any] = {
         "coefficients": lambda: coefficients_figure(cfg),
         "controller": lambda: controller_figure(creature),
+        "flight": lambda: flight_figure(flight()),
     }
-    if what.brain is None:
-        figures["trajectory"] = lambda: trajectory_figure(fly_trajectory(creature, cfg, steps))
-    else:
-        flown: list[Result] = []
-
-        def flight() -> Result:  # flown once for both figures
-            if not flown:
-                flown.append(fly_brain(creature, cfg, what.brain, what.path, steps))
-            return flown[0]
-
-        figures["trajectory"] = lambda: trajectory_figure(
-            brain_trajectory(flight(), what.path, cfg))
+    if what.brain is not None:
         figures["outputs"] = lambda: outputs_figure(creature, flight())
     if what.history is not None:
         history = read_history(what.history)
@@ -708,10 +652,11 @@ def write_figures(source: str, cfg: Config, out: Path, svg: bool = False,
 
 
 def save_figure(fig: Figure, out: Path, name: str, svg: bool = False) -> Path:
-    """Write `fig` as out/NAME.png (or .svg) through a temporary file, then close it."""
+    """Write `fig` as out/NAME.png (or .svg), atomically, then close it."""
     p = out / f"{name}.{'svg' if svg else 'png'}"
-    tmp = p.with_name(p.stem + ".tmp" + p.suffix)
-    fig.savefig(tmp, dpi=130, format="svg" if svg else "png")
-    _pyplot().close(fig)
-    tmp.replace(p)
+    try:
+        with atomic_open(p, "wb") as f:
+            fig.savefig(f, dpi=130, format="svg" if svg else "png")
+    finally:
+        _pyplot().close(fig)
     return p

@@ -24,10 +24,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import InputError
+from ..files import atomic_open, atomic_path
+from .meshes import film_meshes, prism, tail_triangles
 
 if TYPE_CHECKING:
     from ..model.config import Config
     from ..sim.develop import Creature
+    from ..sim.flight import Flight
 
 
 class RenderError(InputError):
@@ -139,35 +142,6 @@ def _fmt(values: Any) -> str:
     return " ".join(f"{x:.9g}" for x in np.ravel(values))
 
 
-def _prism(tri: np.ndarray, thickness: float) -> np.ndarray:
-    """Six vertices of a triangle thickened along its normal."""
-    n = np.cross(tri[1] - tri[0], tri[2] - tri[0])
-    n = n / np.linalg.norm(n) * (thickness / 2)
-    return np.vstack([tri + n, tri - n])
-
-
-def tail_fan(creature: Creature, bend: float | None = None, twist: float = 0.0,
-             spread: float | None = None, slices: int | None = None) -> np.ndarray:
-    """The tail as `slices` triangles (slices, 3, 3) in the fuselage frame:
-    a fan of the genome's radius at creature.tail_vertex in the frame of
-    develop.tail_frame (the geometry of cpp/aero.cc tail_patches)."""
-    from ..sim.develop import tail_frame
-
-    tail = creature.genome.tail
-    bend = tail.bend if bend is None else bend
-    spread = tail.spread if spread is None else spread
-    if not (tail.radius > 0 and spread > 0):
-        return np.zeros((0, 3, 3))
-    mid, side, _ = tail_frame(bend, twist).T
-    n = slices or max(4, math.ceil(spread / math.radians(7.5)))
-    phi = np.linspace(-spread / 2, spread / 2, n + 1)
-    arc = creature.tail_vertex + tail.radius * (np.cos(phi)[:, None] * mid
-                                                + np.sin(phi)[:, None] * side)
-    v = np.broadcast_to(creature.tail_vertex, (n, 3))
-    # vertex, arc[i], arc[i+1]: right-hand normal along the frame's normal (mid x side)
-    return np.stack([v, arc[:-1], arc[1:]], axis=1)
-
-
 def render_xml(creature: Creature, width: int, height: int) -> str:
     """A render-only copy of the creature's MJCF: same bodies and joints (so
     its qpos replays as is), plus film and tail meshes, sky, ground and sun."""
@@ -190,16 +164,16 @@ def render_xml(creature: Creature, width: int, height: int) -> str:
                   shininess="0.3")
 
     def add_mesh(body: str, name: str, tri: np.ndarray, group: int, material: str) -> None:
-        ET.SubElement(asset, "mesh", name=name, vertex=_fmt(_prism(tri, FILM_THICKNESS)),
+        ET.SubElement(asset, "mesh", name=name, vertex=_fmt(prism(tri, FILM_THICKNESS)),
                       inertia="shell")
         ET.SubElement(bodies[body], "geom", name=name, type="mesh", mesh=name,
                       group=str(group), material=material, mass="0", contype="0",
                       conaffinity="0")
 
-    for k, film in enumerate(creature.films):
+    for k, film in enumerate(film_meshes(creature)):
         body = mujoco.mj_id2name(creature.model, mujoco.mjtObj.mjOBJ_BODY, film.body)
-        add_mesh(body, f"film{k}", np.asarray(film.vertices), FILM_GROUP, "film")
-    for k, tri in enumerate(tail_fan(creature)):
+        add_mesh(body, f"film{k}", film.vertices[film.faces[0]], FILM_GROUP, "film")
+    for k, tri in enumerate(tail_triangles(creature)):
         add_mesh("fuselage", f"tail{k}", tri, TAIL_GROUP, "tail")
 
     world = root.find("worldbody")
@@ -401,7 +375,7 @@ class FlightRenderer:
         bend, twist, spread = (tail.bend, 0.0, tail.spread) if pose is None else pose
         b = self.creature.fuselage_body
         rot, pos = self.data.xmat[b].reshape(3, 3), self.data.xpos[b]
-        for tri in tail_fan(self.creature, bend=bend, twist=twist, spread=spread):
+        for tri in tail_triangles(self.creature, bend=bend, twist=twist, spread=spread):
             w = tri @ rot.T + pos
             add_triangle(self.renderer.scene if scene is None else scene, w[0], w[1], w[2],
                          TAIL_RGBA)
@@ -516,53 +490,13 @@ class FlightRenderer:
 
 
 # ---------------------------------------------------------------- a flight
-@dataclass
-class Flight:
-    """A recorded flight: time (T,), qpos (T, nq), qvel (T, nv); with a brain
-    on a path also the path (N, 3, world), the target point (T, 3) and the
-    tail pose (T, 3: bend, twist, spread) of each row."""
-
-    time: np.ndarray
-    qpos: np.ndarray
-    qvel: np.ndarray
-    end_reason: str
-    path: np.ndarray | None = None
-    target: np.ndarray | None = None
-    tail: np.ndarray | None = None
-
-    def row(self, t: float) -> int:
-        """The recorded row at or just before time t."""
-        return int(np.clip(np.searchsorted(self.time, t, side="right") - 1, 0,
-                           len(self.time) - 1))
-
-
-def fly_for_render(creature: Creature, cfg: Config, steps: int, brain: Any = None,
-                   path: Any = None) -> Flight:
-    """Fly and record; with a stage-2 `brain` (patagia.brain.Brain) on `path`
-    (patagia.paths.Path) as `patagia simulate --brain --path` does."""
-    from ..sim.episode import fly_one
-
-    result = fly_one(creature, cfg, steps, record=True, brain=brain, path=path)
-    if result.error or result.recording is None:
-        raise RuntimeError(f"simulation failed: {result.error or 'no recording'}")
-    rec = result.recording
-    flight = Flight(time=np.asarray(rec["time"]), qpos=np.asarray(rec["qpos"]),
-                    qvel=np.asarray(rec["qvel"]), end_reason=result.end_reason)
-    if brain is not None:
-        flight.path = path.world(cfg.sim.altitude)
-        flight.target = np.asarray(rec["path_target"])
-        flight.tail = np.asarray(rec["tail_pose"])  # in force at each row (cpp/episode.cc)
-    return flight
-
-
 def frame_extras(flight: Flight, t: float) -> tuple[Overlay | None, np.ndarray | None]:
-    """The path/target overlay and the tail pose to draw at time t."""
+    """The path/target overlay and the tail pose to draw at time t (a brain's
+    flight; None and None without one)."""
     if flight.path is None:
         return None, None
     k = flight.row(t)
-    target = None if flight.target is None else flight.target[k]
-    return Overlay(path=flight.path, target=target), \
-        (None if flight.tail is None else flight.tail[k])
+    return Overlay(path=flight.path_world, target=flight.path_target[k]), flight.tail[k]
 
 
 def interpolate(flight: Flight, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -645,22 +579,21 @@ def write_video(path: Path, frames: Any, fps: float) -> int:
     import imageio.v2 as imageio
 
     suffix = path.suffix.lower()
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    if suffix == ".mp4":
-        writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=8,
-                                    macro_block_size=1, pixelformat="yuv420p",
-                                    ffmpeg_log_level="error", format="FFMPEG")
-    else:
-        writer = imageio.get_writer(tmp, mode="I", duration=1000.0 / fps, loop=0,
-                                    format="GIF")
     n = 0
-    try:
-        for img in frames:
-            writer.append_data(img)
-            n += 1
-    finally:
-        writer.close()
-    tmp.replace(path)
+    with atomic_path(path, keep_suffix=True) as tmp:  # ffmpeg picks the container by suffix
+        if suffix == ".mp4":
+            writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=8,
+                                        macro_block_size=1, pixelformat="yuv420p",
+                                        ffmpeg_log_level="error", format="FFMPEG")
+        else:
+            writer = imageio.get_writer(tmp, mode="I", duration=1000.0 / fps, loop=0,
+                                        format="GIF")
+        try:
+            for img in frames:
+                writer.append_data(img)
+                n += 1
+        finally:
+            writer.close()
     return n
 
 
@@ -704,7 +637,7 @@ def render_video(creature: Creature, cfg: Config, flight: Flight, path: Path, wi
 
     times = np.arange(0.0, float(flight.time[-1]) + 1e-9, 1.0 / fps)
     with FlightRenderer(creature, width, height, films=films,
-                        moving_tail=flight.tail is not None) as fr:
+                        moving_tail=flight.outputs is not None) as fr:
         views = chase_views(flight, times, distance=2.6 * fr.radius)
         aero = aero_params(cfg, True) if forces else None
         scale = _force_scale(fr, cfg)
@@ -740,11 +673,11 @@ def render_still(creature: Creature, cfg: Config, flight: Flight, path: Path, wi
     from ..sim.episode import aero_params
 
     with FlightRenderer(creature, width, height, films=films,
-                        moving_tail=flight.tail is not None) as fr:
+                        moving_tail=flight.outputs is not None) as fr:
         if at is None:
             qpos, view, shown = strip_layout(flight, every, fr.radius)
             view = fr.fit_view(qpos, view)
-            poses = None if flight.tail is None else flight.tail[::max(1, every)]
+            poses = None if flight.outputs is None else flight.tail[::max(1, every)]
             img = fr.strip(qpos, view, lines=shown, tail_poses=poses)
         else:
             t = float(np.clip(at, 0.0, flight.time[-1]))
@@ -753,9 +686,8 @@ def render_still(creature: Creature, cfg: Config, flight: Flight, path: Path, wi
             view = chase_views(flight, times, distance=2.6 * fr.radius)[-1]
             img = _draw(fr, flight, t, view, aero_params(cfg, True) if forces else None,
                         _force_scale(fr, cfg))
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    imageio.imwrite(tmp, img, format="PNG")
-    tmp.replace(path)
+    with atomic_open(path, "wb") as f:
+        imageio.imwrite(f, img, format="PNG")
     return img
 
 

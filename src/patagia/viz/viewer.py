@@ -9,7 +9,6 @@ viser is imported only inside `serve` (an optional dependency)."""
 
 from __future__ import annotations
 
-import json
 import math
 import signal
 import sys
@@ -25,12 +24,14 @@ import numpy as np
 from ..errors import InputError
 from ..model.config import Config
 from ..model.genome import Genome
+from ..runs import RunDir, RunDirError, generation_numbers, last_population
+from .meshes import capsule_mesh, film_meshes, tail_fan
 
 if TYPE_CHECKING:
     from ..model.brain import Brain
     from ..model.paths import FlightPath
     from ..sim.develop import Creature
-    from ..sim.episode import Result
+    from ..sim.flight import Flight
 
 FUSELAGE_RGB = (150, 118, 88)
 WING_RGB = (70, 72, 84)
@@ -54,118 +55,41 @@ STOP_GRACE = 15.0        # s: from Ctrl-C / SIGTERM to the process's end, at mos
 SPEEDS = (0.1, 4.0)      # playback speed range (x real time)
 
 
-class ViewerError(ValueError):
-    """A flight that cannot be shown (one line; exit 1)."""
-
-
 class ViewerSetupError(InputError):
     """The viewer cannot start as asked: viser missing, an address it cannot bind."""
 
 
-# ------------------------------------------------------------------ flight
+# ------------------------------------------------------------ body poses
 @dataclass(frozen=True)
-class Flight:
-    """A flown, recorded episode, ready to animate (frame k is control step k)."""
+class BodyPoses:
+    """Every body's world pose at each row of a flight (MuJoCo's kinematics
+    of the recorded qpos): what the scene's frames are moved to."""
 
-    time: np.ndarray       # (frames,) s
-    body_pos: np.ndarray   # (frames, nbody, 3) world position of each body frame
-    body_quat: np.ndarray  # (frames, nbody, 4) world orientation, wxyz
-    com: np.ndarray        # (frames, 3) fuselage centre (xipos), the camera's anchor
-    tail: np.ndarray       # (frames, 3) tail bend, twist, spread in effect (rad)
-    speed: np.ndarray      # (frames,) m/s of the free joint
-    target: np.ndarray | None  # (frames, 3) path target point, world
-    path: np.ndarray | None    # (waypoints, 3) world
-    result: Result
-
-    @property
-    def frames(self) -> int:
-        return len(self.time)
+    pos: np.ndarray   # (T, nbody, 3) world position of each body frame
+    quat: np.ndarray  # (T, nbody, 4) world orientation, wxyz
+    com: np.ndarray   # (T, 3) fuselage centre (xipos), the camera's anchor
 
 
-def fly_recorded(creature: Creature, cfg: Config, steps: int, brain: Brain | None = None,
-                 path: FlightPath | None = None) -> Flight:
-    """Fly `creature` for `steps` control steps (with `brain` on `path` when
-    given) and precompute every frame's body poses with mujoco.mj_kinematics."""
+def body_poses(creature: Creature, flight: Flight) -> BodyPoses:
+    """mujoco.mj_kinematics of each recorded qpos of `flight` (a sound one)."""
     import mujoco
 
-    from ..sim.episode import fly_one
-
-    result = fly_one(creature, cfg, steps, record=True, brain=brain, path=path)
-    if result.error:
-        raise ViewerError(f"simulation failed: {result.error}")
-    rec = result.recording
-    qpos = np.asarray(rec["qpos"])
-    # a blow-up can leave non-finite rows at the end: show the sound part
-    sound = np.all(np.isfinite(qpos), axis=1) & np.all(np.abs(qpos) < 1e7, axis=1)
-    n = int(np.argmin(sound)) if not sound.all() else len(qpos)
-    n = max(n, 1)
     model = creature.model
     data = mujoco.MjData(model)
+    n = flight.rows
     pos = np.zeros((n, model.nbody, 3))
     quat = np.zeros((n, model.nbody, 4))
     com = np.zeros((n, 3))
     for k in range(n):
-        data.qpos[:] = qpos[k]
+        data.qpos[:] = flight.qpos[k]
         mujoco.mj_kinematics(model, data)
         pos[k] = data.xpos
         quat[k] = data.xquat
         com[k] = data.xipos[creature.fuselage_body]
-    tail = np.asarray(rec["tail_pose"])[:n].copy()  # in force at each row (cpp/episode.cc)
-    speed = np.linalg.norm(np.asarray(rec["qvel"])[:n, :3], axis=1)
-    target = np.asarray(rec["path_target"])[:n].copy() if "path_target" in rec else None
-    return Flight(time=np.asarray(rec["time"])[:n].copy(), body_pos=pos, body_quat=quat,
-                  com=com, tail=tail, speed=speed, target=target,
-                  path=None if path is None else path.world(cfg.sim.altitude), result=result)
+    return BodyPoses(pos=pos, quat=quat, com=com)
 
 
 # ---------------------------------------------------------------- geometry
-def cylinder_mesh(around: int = 16) -> tuple[np.ndarray, np.ndarray]:
-    """Open unit cylinder: radius 1, z from -1/2 to 1/2."""
-    phi = np.linspace(0.0, 2 * math.pi, around, endpoint=False)
-    ring = np.column_stack([np.cos(phi), np.sin(phi)])
-    verts = np.vstack([np.column_stack([ring, np.full(around, -0.5)]),
-                       np.column_stack([ring, np.full(around, 0.5)])])
-    faces = []
-    for j in range(around):
-        a, b = j, (j + 1) % around
-        faces += [(a, b, b + around), (a, b + around, a + around)]
-    return verts, np.array(faces, dtype=np.uint32)
-
-
-def sphere_mesh(rings: int = 8, around: int = 16) -> tuple[np.ndarray, np.ndarray]:
-    """Unit UV sphere."""
-    verts = [(0.0, 0.0, -1.0)]
-    for i in range(1, rings):
-        a = -math.pi / 2 + math.pi * i / rings
-        for j in range(around):
-            p = 2 * math.pi * j / around
-            verts.append((math.cos(a) * math.cos(p), math.cos(a) * math.sin(p), math.sin(a)))
-    verts.append((0.0, 0.0, 1.0))
-    top = len(verts) - 1
-    faces = [(0, 1 + (j + 1) % around, 1 + j) for j in range(around)]
-    for i in range(rings - 2):
-        for j in range(around):
-            a, b = 1 + i * around + j, 1 + i * around + (j + 1) % around
-            faces += [(a, b, b + around), (a, b + around, a + around)]
-    last = 1 + (rings - 2) * around
-    faces += [(last + j, last + (j + 1) % around, top) for j in range(around)]
-    return np.array(verts), np.array(faces, dtype=np.uint32)
-
-
-def capsule_mesh(radius: float, half_length: float) -> tuple[np.ndarray, np.ndarray]:
-    """A capsule along z, centred: the unit cylinder and two unit spheres, scaled."""
-    cv, cf = cylinder_mesh()
-    sv, sf = sphere_mesh()
-    parts = [(cv * [radius, radius, 2 * half_length], cf)] + \
-        [(sv * radius + [0.0, 0.0, z], sf) for z in (-half_length, half_length)]
-    verts, faces, n = [], [], 0
-    for v, f in parts:
-        verts.append(v)
-        faces.append(f + n)
-        n += len(v)
-    return np.vstack(verts), np.vstack(faces).astype(np.uint32)
-
-
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of wxyz quaternions (broadcasting)."""
     aw, ax, ay, az = np.moveaxis(np.asarray(a), -1, 0)
@@ -196,27 +120,6 @@ def local_poses(parent: np.ndarray, pos: np.ndarray,
     return lpos, lquat
 
 
-def tail_fan_local(radius: float, spread: float,
-                   slices: int = TAIL_SLICES) -> tuple[np.ndarray, np.ndarray]:
-    """The tail fan in its own frame (vertex at the origin, midline x, normal z;
-    develop.tail_frame turns it into the fuselage frame)."""
-    phi = np.linspace(-spread / 2, spread / 2, slices + 1)
-    verts = np.vstack([np.zeros(3), np.column_stack(
-        [radius * np.cos(phi), radius * np.sin(phi), np.zeros_like(phi)])])
-    faces = np.array([(0, k + 1, k + 2) for k in range(slices)], dtype=np.uint32)
-    return verts, faces
-
-
-def tail_triangles(creature: Creature, bend: float, twist: float, spread: float,
-                   slices: int = TAIL_SLICES) -> np.ndarray:
-    """The tail as (slices, 3, 3) triangles in the fuselage frame."""
-    from ..sim.develop import tail_frame
-
-    verts, faces = tail_fan_local(creature.genome.tail.radius, spread, slices)
-    world = creature.tail_vertex + verts @ tail_frame(bend, twist).T
-    return world[faces]
-
-
 def mat2quat(rot: np.ndarray) -> np.ndarray:
     import mujoco
 
@@ -225,13 +128,13 @@ def mat2quat(rot: np.ndarray) -> np.ndarray:
     return q
 
 
-def creature_span(flight: Flight, creature: Creature) -> float:
+def creature_span(poses: BodyPoses, creature: Creature) -> float:
     """Largest extent of the creature at its first frame (m), for camera framing."""
-    pts = flight.body_pos[0, 1:]
+    pts = poses.pos[0, 1:]
     ends = [pts]
-    for f in creature.films:
-        rot = _quat_matrix(flight.body_quat[0, f.body])
-        ends.append(flight.body_pos[0, f.body] + f.vertices @ rot.T)
+    for f in film_meshes(creature):
+        rot = _quat_matrix(poses.quat[0, f.body])
+        ends.append(poses.pos[0, f.body] + f.vertices @ rot.T)
     allp = np.vstack(ends)
     return float(max(np.ptp(allp, axis=0).max(), creature.genome.body_length, 0.1))
 
@@ -281,38 +184,24 @@ class RunChoices:
         labels = self.individual_labels(generation_label)
         if len(labels) > 1 and individual_label in labels:
             return self.population[labels.index(individual_label)]
-        return Genome.load(self.folder / "generations" / f"gen_{number:04d}.json", cfg.genome)
+        return Genome.load(RunDir(self.folder).generation_path(number), cfg.genome)
 
 
 def run_choices(folder: Path, cfg: Config) -> RunChoices:
-    from ..runs import RunDir, RunDirError
-
-    gens = sorted(int(p.stem.split("_")[1]) for p in
-                  (folder / "generations").glob("gen_[0-9][0-9][0-9][0-9]*.json"))
+    """What the stage-1 run folder `folder` offers (RunDirError: nothing to show)."""
     population: list[Genome] = []
     fitness: list[float] = []
     number = None
     try:
-        doc, _ = RunDir(folder).read_checkpoint("stage1")
-        pop = [Genome.from_dict(g, cfg.genome) for g in doc["population"]]
-        fit = [float(f) for f in doc["fitness"]]
-        order = sorted(range(len(pop)), key=lambda k: (-fit[k], k))
-        population, fitness = [pop[k] for k in order], [fit[k] for k in order]
-        number = int(doc["generation"])
-    except (RunDirError, KeyError, TypeError, ValueError):
+        last = last_population(folder, cfg)
+        population, fitness, number = last.genomes, last.fitness, last.generation
+    except RunDirError:
         pass  # a folder without a usable checkpoint still shows its generations
-    choices = RunChoices(folder, gens, (folder / "best.json").exists(), number, population,
-                         fitness)
+    choices = RunChoices(folder, generation_numbers(folder), (folder / "best.json").exists(),
+                         number, population, fitness)
     if not choices.generation_labels():
-        raise ViewerError(f"run folder {folder} has no best.json and no finished generation")
+        raise RunDirError(f"run folder {folder} has no best.json and no finished generation")
     return choices
-
-
-def _run_stage(folder: Path) -> str | None:
-    try:
-        return json.loads((folder / "meta.json").read_text()).get("stage")
-    except (OSError, ValueError, AttributeError):
-        return None
 
 
 # ------------------------------------------------------------------ scene
@@ -333,7 +222,8 @@ class Viewer:
         self.clock = 0.0   # playback time (s)
         self.shown = -1    # frame on screen
         self.follow_offset = np.zeros(3)
-        self.flight: Flight | None = None
+        self.flight: Flight | None = None   # the shown flight (its sound part)
+        self.poses: BodyPoses | None = None
         self.creature: Creature | None = None
         self.handles: list[Any] = []
         self.body_frames: dict[int, Any] = {}
@@ -408,31 +298,35 @@ class Viewer:
     def _frame_at(self, t: float) -> int:
         if self.flight is None:
             return 0
-        return int(np.clip(round(t / self.cfg.sim.control_dt), 0, self.flight.frames - 1))
+        return int(np.clip(round(t / self.cfg.sim.control_dt), 0, self.flight.rows - 1))
 
     def _load_choice(self) -> None:
         from ..model.genome import GenomeError
+        from ..sim.flight import FlightError
 
         try:
             genome = self.choices.genome(self.generation.value, self.individual.value,
                                          self.cfg)
             self.load(genome)
-        except (GenomeError, ViewerError, OSError) as e:  # a file spoilt since the start
+        except (GenomeError, FlightError, OSError) as e:  # a file spoilt since the start
             self.run_info.content = f"cannot show this choice: {e}"
 
     # ---------------------------------------------------------------- scene
     def load(self, genome: Genome) -> None:
         """Fly `genome` and replace the creature in the scene."""
         from ..sim.develop import develop
+        from ..sim.flight import fly_one
 
         creature = develop(genome, self.cfg)
-        flight = fly_recorded(creature, self.cfg, self.steps, self.brain, self.path)
+        # a blow-up can leave non-finite rows at the end: show the sound part
+        flight = fly_one(creature, self.cfg, self.steps, self.brain, self.path).sound()
+        poses = body_poses(creature, flight)
         with self.lock, self.server.atomic():
             for h in self.handles:
                 h.remove()
             self.handles, self.trail_chunks = [], []
-            self.creature, self.flight = creature, flight
-            self._add_scene(creature, flight)
+            self.creature, self.flight, self.poses = creature, flight, poses
+            self._add_scene(creature, flight, poses)
             self.time.max = max(round(float(flight.time[-1]), 6), self.cfg.sim.control_dt)
             self.clock = 0.0
             self.shown = -1
@@ -447,17 +341,17 @@ class Viewer:
         self.handles.append(handle)
         return handle
 
-    def _add_scene(self, creature: Creature, flight: Flight) -> None:
+    def _add_scene(self, creature: Creature, flight: Flight, poses: BodyPoses) -> None:
         import mujoco
 
         scene = self.server.scene
         model = creature.model
-        span = creature_span(flight, creature)
+        span = creature_span(poses, creature)
         self.span = span
         self.world = self._add(scene.add_frame("/world", show_axes=False))
         # one frame per body, nested like MuJoCo's tree; the meshes hang on them
         parent = model.body_parentid.copy()
-        self.local_pos, self.local_quat = local_poses(parent, flight.body_pos, flight.body_quat)
+        self.local_pos, self.local_quat = local_poses(parent, poses.pos, poses.quat)
         self.sent_pos = np.full((model.nbody, 3), np.nan)
         names = {0: "/world"}
         for b in range(1, model.nbody):  # parents come before their children
@@ -476,10 +370,9 @@ class Viewer:
                 color=FUSELAGE_RGB if b == fus else WING_RGB,
                 position=model.geom_pos[gid].copy(), wxyz=model.geom_quat[gid].copy(),
                 cast_shadow=False, receive_shadow=False))
-        for k, film in enumerate(creature.films):
+        for k, film in enumerate(film_meshes(creature)):
             self._add(scene.add_mesh_simple(
-                f"{names[film.body]}/film{k}", np.asarray(film.vertices),
-                np.array([[0, 1, 2]], dtype=np.uint32), color=FILM_RGB,
+                f"{names[film.body]}/film{k}", film.vertices, film.faces, color=FILM_RGB,
                 opacity=FILM_OPACITY, side="double", flat_shading=True, cast_shadow=False,
                 receive_shadow=False))
         g = creature.genome
@@ -488,12 +381,12 @@ class Viewer:
             self.tail_frame = self._add(scene.add_frame(
                 f"{names[fus]}/tail", show_axes=False, position=creature.tail_vertex.copy()))
             self.tail_spread = float(flight.tail[0, 2])
-            verts, faces = tail_fan_local(g.tail.radius, self.tail_spread)
+            verts, faces = tail_fan(g.tail.radius, self.tail_spread, TAIL_SLICES)
             self.tail_mesh = self._add(scene.add_mesh_simple(
                 f"{names[fus]}/tail/fan", verts, faces, color=TAIL_RGB, side="double",
                 flat_shading=True, cast_shadow=False, receive_shadow=False))
         # trail: the whole flight faint, the part flown so far bright (chunks shown in turn)
-        com = flight.com
+        com = poses.com
         segs = np.stack([com[:-1], com[1:]], axis=1) if len(com) > 1 else np.zeros((0, 2, 3))
         if len(segs):
             self._add(scene.add_line_segments("/world/trail_all", segs, TRAIL_AHEAD_RGB,
@@ -503,12 +396,12 @@ class Viewer:
                     f"/world/trail/{c:05d}", segs[c:c + TRAIL_CHUNK], TRAIL_RGB,
                     thickness=3.0, thickness_units="screen", visible=False)))
         if flight.path is not None:
-            w = flight.path
+            w = flight.path_world
             self._add(scene.add_line_segments(
                 "/world/path", np.stack([w[:-1], w[1:]], axis=1), PATH_RGB, thickness=2.5,
                 thickness_units="screen"))
         self.target = None
-        if flight.target is not None:
+        if flight.path_target is not None:
             self.target = self._add(scene.add_icosphere(
                 "/world/target", radius=max(0.3 * span, 0.3), color=TARGET_RGB,
                 cast_shadow=False, receive_shadow=False))
@@ -537,12 +430,13 @@ class Viewer:
         """Put the scene at `frame`: move body frames, trail and target."""
         from ..sim.develop import tail_frame
 
-        f = self.flight
-        if f is None or frame == self.shown:
+        f, poses = self.flight, self.poses
+        if f is None or poses is None or frame == self.shown:
             return
+        com = poses.com
         with self.lock, self.server.atomic():
             if self.follow.value:
-                self.follow_offset = f.com[frame].copy()
+                self.follow_offset = com[frame].copy()
             self.world.position = -self.follow_offset
             for b, h in self.body_frames.items():
                 p = self.local_pos[frame, b]
@@ -556,27 +450,27 @@ class Viewer:
                 if abs(spread - self.tail_spread) > math.radians(1.0):
                     # only the spread changes the fan's shape (a brain's tail output)
                     self.tail_spread = float(spread)
-                    self.tail_mesh.vertices = tail_fan_local(
-                        self.creature.genome.tail.radius, self.tail_spread)[0].astype(
-                            np.float32)
+                    self.tail_mesh.vertices = tail_fan(
+                        self.creature.genome.tail.radius, self.tail_spread,
+                        TAIL_SLICES)[0].astype(np.float32)
             lit = frame // TRAIL_CHUNK
             for c, h in enumerate(self.trail_chunks):
                 visible = c < lit
                 if h.visible != visible:
                     h.visible = visible
             if self.target is not None:
-                self.target.position = f.target[frame]
+                self.target.position = f.path_target[frame]
             # a reference plane some spans below, its lines fixed in the world
-            c = f.com[frame]
+            c = com[frame]
             self.grid.position = (round(c[0] / GRID_SECTION) * GRID_SECTION,
                                   round(c[1] / GRID_SECTION) * GRID_SECTION, c[2] - 3 * self.span)
             self.shown = frame
-        t, p = f.time[frame], f.com[frame]
+        t, p = f.time[frame], com[frame]
         text = (f"**t = {t:.2f} s** · altitude {p[2]:.1f} m · forward {p[0]:.1f} m · "
-                f"speed {f.speed[frame]:.1f} m/s")
-        if f.target is not None:
-            text += f" · to target {np.linalg.norm(f.target[frame] - p):.1f} m"
-        if frame == f.frames - 1:
+                f"speed {np.linalg.norm(f.qvel[frame, :3]):.1f} m/s")
+        if f.path_target is not None:
+            text += f" · to target {np.linalg.norm(f.path_target[frame] - p):.1f} m"
+        if frame == f.rows - 1:
             text += f" · end: {f.result.end_reason}"
         self.status.content = text
 
