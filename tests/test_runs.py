@@ -120,9 +120,9 @@ def test_every_file_a_run_writes_is_known_and_overwrite_removes_them(tmp_path, c
     assert "init.json" in {p.name for p in s1.iterdir()}
     assert {"train.json", "plots"} <= {p.name for p in s2.iterdir()}
     (s2 / "notes.txt").write_text("mine")
+    assert not (s1 / LOCK_FILE).exists() and not (s2 / LOCK_FILE).exists()  # given back
     RunDir.create(s2, "stage2", 0, overwrite=True)
-    assert sorted(p.name for p in s2.iterdir()) == sorted([LOCK_FILE, "generations",
-                                                           "meta.json", "notes.txt"])
+    assert sorted(p.name for p in s2.iterdir()) == ["generations", "meta.json", "notes.txt"]
     assert not any((s2 / "generations").iterdir())
 
 
@@ -167,7 +167,7 @@ def test_a_folder_locked_here_is_refused_to_another_process_until_unlocked(tmp_p
     again.unlock()
     assert run.locked  # still held: one RunDir let go of it
     run.unlock()
-    assert not run.locked
+    assert not run.locked and not (run.path / LOCK_FILE).exists()
     other = subprocess.run([sys.executable, "-c", try_it, str(run.path)], capture_output=True,
                            text=True, timeout=120)
     assert other.returncode == 0, other.stdout + other.stderr
@@ -224,3 +224,4 @@ def test_a_second_process_on_a_running_folder_is_refused_naming_the_holder(tmp_p
                              capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
     assert _rows(out) == done + 1 and (out / "best.json").exists()
+    assert not (out / LOCK_FILE).exists()  # the resumed run took the stale one over, gave it back

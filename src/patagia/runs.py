@@ -15,7 +15,8 @@ Layout (JSON and CSV only, never pickle):
                              path's waypoints, the start brain)
   plots/                     `patagia plot RUN`'s figures (made from the run, so
                              --overwrite removes them with it)
-  .lock                      the lock of the process running it (`RunDir.lock`)
+  .lock                      while a process runs it: its lock and process id
+                             (`RunDir.lock`; left behind only by a killed run)
 Every file is written atomically (`patagia.files`). A checkpoint carries a
 SHA-256 of its own content, so a truncated or corrupted file is refused and
 the previous one is used instead."""
@@ -142,10 +143,11 @@ class RunDir:
     def lock(self) -> None:
         """Make the folder this process's: an exclusive fcntl.flock on its
         .lock file (which names this process's id), held until `unlock()`, the
-        RunDir is dropped, or the process ends (a kill included). Another
+        RunDir is dropped, or the process ends (a kill included: the system
+        gives the flock back, and the stale .lock is taken over). Another
         process asking for it is refused with RunLockedError naming the
         holder; within this process the lock is shared (taking it again is a
-        no-op)."""
+        no-op). Giving it back removes .lock."""
         if self._hold is None or not self._hold.alive:
             self._hold = weakref.finalize(self, _release, _acquire(self.path))
 
@@ -211,9 +213,10 @@ class RunDir:
 # ------------------------------------------------------------------ the lock
 @dataclass
 class _Hold:
-    """This process's hold on one folder's lock: the open .lock file and how
-    many RunDirs share it."""
+    """This process's hold on one folder's lock: the open .lock file (its
+    flock is the lock) and how many RunDirs share it."""
 
+    path: Path
     file: IO[str]
     users: int
 
@@ -225,28 +228,33 @@ _HELD_GUARD = threading.Lock()
 def _acquire(folder: Path) -> tuple[int, int]:
     st = os.stat(folder)
     key = (st.st_dev, st.st_ino)
+    path = folder / LOCK_FILE
     with _HELD_GUARD:
         hold = _HELD.get(key)
         if hold is not None:
             hold.users += 1
             return key
-        f = _open_lock_file(folder / LOCK_FILE)
-        try:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = f.read().strip()
-            f.close()
-            who = f"process {holder}" if holder.isdigit() else "another process"
-            raise RunLockedError(f"run folder {folder} is in use by {who} (a patagia evolve "
-                                 "or train): wait for it to end or stop it") from None
-        except OSError:
-            f.close()
-            raise
+        while True:
+            f = _open_lock_file(path)
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = f.read().strip()
+                f.close()
+                who = f"process {holder}" if holder.isdigit() else "another process"
+                raise RunLockedError(f"run folder {folder} is in use by {who} (a patagia "
+                                     "evolve or train): wait for it to end or stop it") from None
+            except OSError:
+                f.close()
+                raise
+            if _same_file(path, f):
+                break
+            f.close()  # the last holder removed it between our open and our lock: again
         f.seek(0)
         f.truncate()
         f.write(f"{os.getpid()}\n")
         f.flush()
-        _HELD[key] = _Hold(f, 1)
+        _HELD[key] = _Hold(path, f, 1)
         return key
 
 
@@ -259,6 +267,15 @@ def _open_lock_file(path: Path) -> IO[str]:
     return os.fdopen(fd, "r+", encoding="utf-8")
 
 
+def _same_file(path: Path, f: IO[str]) -> bool:
+    try:
+        a = os.stat(path, follow_symlinks=False)
+    except FileNotFoundError:
+        return False
+    b = os.fstat(f.fileno())
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
 def _release(key: tuple[int, int]) -> None:
     with _HELD_GUARD:
         hold = _HELD.get(key)
@@ -267,6 +284,10 @@ def _release(key: tuple[int, int]) -> None:
         hold.users -= 1
         if hold.users == 0:
             del _HELD[key]
+            # removed while still held, so the folder is left as it was; a process that
+            # opened it meanwhile sees it gone once it has the flock, and opens a new one
+            if _same_file(hold.path, hold.file):
+                hold.path.unlink(missing_ok=True)
             hold.file.close()  # closing the file gives the flock back
 
 
