@@ -200,16 +200,16 @@ def test_a_flight_without_a_brain_reads_no_stage2_key(cfg):
     but the C++ episode reads them only with a brain on a path."""
     from patagia.model.genome import Genome
     from patagia.sim.develop import develop
-    from patagia.sim.episode import fly_one
+    from patagia.sim.flight import fly_one
 
     genome = Genome.load(GLIDER, cfg.genome)
-    base = fly_one(develop(genome, cfg), cfg, 60).metrics()
+    base = fly_one(develop(genome, cfg), cfg, 60).result.metrics()
     for key, value in (("stage2.k1", 9.0), ("stage2.penalty_heading", 1.0),
                        ("stage2.reach_distance", 1.0), ("stage2.position_scale", 1.0),
                        ("stage2.gyro", "gravity"), ("stage2.end_at_path_end", False),
                        ("genome.tail_twist", [-0.1, 0.1]), ("fitness.cull_fraction", 0.01)):
         cfg.set(key, value)
-    assert fly_one(develop(genome, cfg), cfg, 60).metrics() == base
+    assert fly_one(develop(genome, cfg), cfg, 60).result.metrics() == base
 
 
 @pytest.mark.parametrize("items", [

@@ -43,7 +43,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers: Any, common: Any) -> None:
     p = subparsers.add_parser(
-        "plot", help="figures: lift/drag coefficients, controller signals, trajectory, "
+        "plot", help="figures: lift/drag coefficients, controller signals, flight, "
                      "fitness history; stage 2: network outputs, flight against the path",
         **examples("patagia plot runs/s1",
                    "patagia plot creature.json -o figures --set aero.alpha_stall=0.35",

@@ -26,7 +26,7 @@ from ..model.brain import Brain, BrainError, Layout
 from ..model.config import Config, Stage2Config
 from ..model.genome import Genome
 from ..model.paths import FlightPath, generation_paths, resolve
-from ..runs import RunDir, RunDirError, write_atomic
+from ..runs import RunDir, RunDirError, read_train_meta, write_atomic
 from ..search.cmaes import CMAES
 from ..search.ga import Breeding
 from ..search.optimizer import Optimizer, best_index
@@ -93,8 +93,8 @@ def _new_run(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int,
         generation_paths(paths_spec, cfg, seed, 0)  # refuse a bad path before touching `out`
     if init is not None:  # and a brain that does not fit
         _check_init(init, genome, Layout.for_genome(genome, st.hidden_ratio))
-    folder = RunDir.create(out, STAGE, seed, overwrite=overwrite)
-    cfg.save(folder.path / "config.toml")
+    folder = RunDir.create(out, STAGE, seed, overwrite=overwrite, lock=True)  # ours until unlock()
+    write_atomic(folder.path / "config.toml", cfg.dumps())
     meta: dict[str, Any] = {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
                             "optimizer": st.optimizer}
     if init is not None:
@@ -108,12 +108,12 @@ def _new_run(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int,
 
 
 def _resumed_run(out: str) -> _Run:
-    folder = RunDir.open(out, STAGE)
+    folder = RunDir.open(out, STAGE, lock=True)  # ours until unlock()
     checkpoint, warnings = folder.read_checkpoint(STAGE)
     for w in warnings:
         print(f"patagia: warning: {w}; using the previous checkpoint")
     cfg = _run_config(folder.path / "config.toml")
-    meta = _read_train_meta(folder.path / "train.json")
+    meta = read_train_meta(folder.path)
     genome = Genome.from_dict(meta["genome"], cfg.genome)
     flight_path = None
     if "path" in meta:  # the training path as it was when the run started
@@ -220,6 +220,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
     from ..sim.develop import export_mjcf
 
     write_atomic(run.path / "best.xml", export_mjcf(genome, cfg))
+    run.unlock()
     return {"best_fitness": best_f, "generations": generation, "history": history}
 
 
@@ -257,16 +258,3 @@ def _read_toml(path: Path) -> dict:
         raise RunDirError(f"{path} is unreadable: {e}") from None
 
 
-def _read_train_meta(path: Path) -> dict:
-    """train.json: the creature, the training paths and the seed of a stage-2 run."""
-    try:
-        meta = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise RunDirError(f"{path.parent} is not a stage-2 run folder (no train.json)") from None
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise RunDirError(f"{path} is unreadable: {e}") from None
-    if not isinstance(meta, dict) or not {"genome", "paths", "seed"} <= meta.keys():
-        raise RunDirError(f"{path}: expected an object with genome, paths and seed")
-    if not isinstance(meta["seed"], int) or not isinstance(meta["paths"], str):
-        raise RunDirError(f"{path}: seed must be an integer and paths a string")
-    return meta
