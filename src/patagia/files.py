@@ -106,3 +106,128 @@ def write_atomic(path: str | Path, data: str | bytes,
     """Write `data` (text as UTF-8, or bytes) to `path` through `atomic_open`."""
     with atomic_open(path, "wb" if isinstance(data, bytes) else "w", keep_previous) as f:
         f.write(data)
+
+
+# ------------------------------------------------------------------ reading
+# Limits on every file patagia reads (docs/model.md, "Input limits"): a file a
+# person or patagia writes is far inside them; one past them is refused with one
+# line before a parser overflows, recurses or takes the machine's memory.
+MAX_BYTES = 64 * 2**20  # a checkpoint of a 10^4-brain population is a few MB
+MAX_DEPTH = 32  # the deepest of patagia's documents nests 5 levels
+MAX_NUMBER_CHARS = 100  # repr() of a float is at most 24 characters
+MAX_INT_DIGITS = 300  # past 10^308 an integer is no float; rng states are 39 digits
+
+
+class _Refused(Exception):
+    """What a JSON or TOML number hook found wrong (turned into the caller's error)."""
+
+
+def read_text(path: str | Path, what: str, error: type[Exception],
+              max_bytes: int = MAX_BYTES) -> str:
+    """The UTF-8 text of the file `path` (a `what`, e.g. "genome"); `error`
+    (the caller's InputError kind) with one line when it cannot be read, is not
+    a file, is over `max_bytes` or is not UTF-8."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as f:
+            data = f.read(max_bytes + 1)
+    except IsADirectoryError:
+        raise error(f"cannot read {what} {p}: it is a folder") from None
+    except OSError as e:
+        raise error(f"cannot read {what} {p}: {e.strerror or e}") from None
+    if len(data) > max_bytes:
+        raise error(f"{what} {p} is over the {max_bytes // 2**20} MiB limit") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise error(f"{what} {p} is not UTF-8 text") from None
+
+
+def nesting_depth(text: str) -> int:
+    """How deep brackets and braces nest in JSON or TOML `text`, strings left out."""
+    import re
+    from itertools import accumulate
+
+    bare = re.sub(r'"(?:[^"\\\n]|\\.)*"|\'[^\'\n]*\'', "", text)
+    marks = re.sub(r"[^\[\]{}]+", "", bare)
+    return max(accumulate(1 if c in "[{" else -1 for c in marks), default=0)
+
+
+def _json_int(s: str) -> int:
+    if len(s.lstrip("-")) > MAX_INT_DIGITS:
+        raise _Refused(f"an integer of {len(s.lstrip('-'))} digits (at most {MAX_INT_DIGITS})")
+    return int(s)
+
+
+def _json_float(s: str) -> float:
+    if len(s) > MAX_NUMBER_CHARS:
+        raise _Refused(f"a number of {len(s)} characters (at most {MAX_NUMBER_CHARS})")
+    v = float(s)
+    if v in (float("inf"), float("-inf")):
+        raise _Refused(f"the number {s}, beyond the float range")
+    return v
+
+
+def parse_json(text: str, where: str, error: type[Exception],
+               max_depth: int = MAX_DEPTH, invalid: str = "is not valid JSON") -> Any:
+    """JSON `text` (the content of `where`) parsed within the limits above;
+    `error` with one line naming `where` and what is wrong (`invalid`: what
+    that line says of text that is no JSON)."""
+    import json
+
+    depth = nesting_depth(text)
+    if depth > max_depth:
+        raise error(f"{where} nests {depth} levels deep (at most {max_depth})")
+    try:
+        return json.loads(text, parse_int=_json_int, parse_float=_json_float)
+    except _Refused as e:
+        raise error(f"{where} holds {e}") from None
+    except (ValueError, RecursionError) as e:  # JSONDecodeError is a ValueError
+        raise error(f"{where} {invalid}: {e}") from None
+
+
+def read_json(path: str | Path, what: str, error: type[Exception],
+              max_bytes: int = MAX_BYTES, max_depth: int = MAX_DEPTH) -> Any:
+    """The JSON document in the file `path` (a `what`), read and parsed within
+    the limits above; `error` (the caller's InputError kind) with one line."""
+    return parse_json(read_text(path, what, error, max_bytes), f"{what} {Path(path)}", error,
+                      max_depth)
+
+
+def _check_numbers(value: Any) -> None:
+    if isinstance(value, bool):
+        return
+    if isinstance(value, int) and abs(value) >= 10**MAX_INT_DIGITS:
+        raise _Refused(f"an integer of more than {MAX_INT_DIGITS} digits")
+    if isinstance(value, dict):
+        for v in value.values():
+            _check_numbers(v)
+    elif isinstance(value, list):
+        for v in value:
+            _check_numbers(v)
+
+
+def parse_toml(text: str, where: str, error: type[Exception],
+               max_depth: int = MAX_DEPTH) -> dict[str, Any]:
+    """TOML `text` (the content of `where`) parsed within the limits above."""
+    import tomllib
+
+    depth = nesting_depth(text)
+    if depth > max_depth:
+        raise error(f"{where} nests {depth} levels deep (at most {max_depth})")
+    try:
+        data = tomllib.loads(text, parse_float=_json_float)
+        _check_numbers(data)
+    except _Refused as e:
+        raise error(f"{where} holds {e}") from None
+    except (ValueError, RecursionError) as e:  # TOMLDecodeError is a ValueError
+        raise error(f"{where} is not valid TOML: {e}") from None
+    return data
+
+
+def read_toml(path: str | Path, what: str, error: type[Exception],
+              max_bytes: int = MAX_BYTES, max_depth: int = MAX_DEPTH) -> dict[str, Any]:
+    """The TOML document in the file `path` (a `what`), read and parsed within
+    the limits above; `error` (the caller's InputError kind) with one line."""
+    return parse_toml(read_text(path, what, error, max_bytes), f"{what} {Path(path)}", error,
+                      max_depth)

@@ -39,7 +39,7 @@ from typing import IO, Any
 import numpy as np
 
 from .errors import InputError
-from .files import TMP, write_atomic  # the one atomic writer; the stage drivers use it from here
+from .files import TMP, parse_json, write_atomic  # the one reader and writer (drivers too)
 from .model.brain import Brain, BrainError
 from .model.config import Config
 from .model.genome import Genome, GenomeError
@@ -163,9 +163,11 @@ class RunDir:
     def meta(self) -> dict[str, Any]:
         f = self.path / "meta.json"
         try:
-            meta = json.loads(f.read_text())
+            meta = parse_json(f.read_text(), str(f), RunDirError)
         except FileNotFoundError:
             raise RunDirError(f"{self.path} is not a run folder (no meta.json)") from None
+        except RunDirError:
+            raise
         except (OSError, ValueError) as e:
             raise RunDirError(f"{f} is unreadable: {e}") from None
         if not isinstance(meta, dict) or meta.get("format") != RUN_FORMAT:
@@ -304,7 +306,10 @@ def load_checkpoint(path: Path, stage: str) -> dict[str, Any]:
     except UnicodeDecodeError:
         raise RunDirError(f"checkpoint {path} is corrupted (not UTF-8 text)") from None
     try:
-        doc = json.loads(text)
+        doc = parse_json(text, f"checkpoint {path}", RunDirError,
+                         invalid="is truncated or corrupted (not valid JSON)")
+    except RunDirError:
+        raise
     except ValueError:
         raise RunDirError(f"checkpoint {path} is truncated or corrupted (not valid JSON)") \
             from None
@@ -398,7 +403,8 @@ def read_history(path: Path) -> dict[str, np.ndarray]:
 def run_stage(folder: Path) -> str | None:
     """The stage a run folder's meta.json names (None: no readable meta.json)."""
     try:
-        stage = json.loads((folder / "meta.json").read_text()).get("stage")
+        meta = folder / "meta.json"
+        stage = parse_json(meta.read_text(), str(meta), RunDirError).get("stage")
     except (OSError, ValueError, AttributeError):
         return None
     return stage if isinstance(stage, str) else None
@@ -410,9 +416,11 @@ def read_train_meta(folder: Path) -> dict[str, Any]:
     the start brain's weights (init)."""
     path = folder / "train.json"
     try:
-        meta = json.loads(path.read_text())
+        meta = parse_json(path.read_text(), str(path), RunDirError)
     except FileNotFoundError:
         raise RunDirError(f"{folder} is not a stage-2 run folder (no train.json)") from None
+    except RunDirError:
+        raise
     except (OSError, UnicodeDecodeError, ValueError) as e:
         raise RunDirError(f"{path} is unreadable: {e}") from None
     if not isinstance(meta, dict) or not {"genome", "paths", "seed"} <= meta.keys():

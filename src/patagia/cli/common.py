@@ -4,6 +4,9 @@ creature, brain, path and length of a command that flies one flight."""
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import UsageError
@@ -59,3 +62,94 @@ def flight_request(args: argparse.Namespace, cfg: Config):
     steps = default_steps if args.seconds is None else \
         max(1, round(args.seconds / cfg.sim.control_dt))
     return genome, brain, path, steps
+
+
+# ------------------------------------------------------------- numeric flags
+# Every numeric flag has a range, checked as argparse parses it (docs/model.md,
+# "Input limits"): a value outside is one line and exit 2 before anything runs.
+MAX_SEED = 2**63 - 1
+MAX_SECONDS = 1e5  # a flight of 2 * 10^6 control steps: hours to fly, GBs to record
+MAX_WORKERS = 256
+MAX_RANDOM_PATHS = 100
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse whose usage errors are one line on stderr ("patagia: ..."), exit 2."""
+
+    def error(self, message: str):  # noqa: D102 (argparse's hook)
+        command = " ".join(self.prog.split()[1:])
+        where = f"{command}: " if command else ""
+        print(f"patagia: {where}{message} (see --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def int_in(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse `type=`: an integer from `lo` to `hi`."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected an integer") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{text}: expected an integer from {lo} to {hi}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_in(lo: float, hi: float, above: bool = False) -> Callable[[str], float]:
+    """An argparse `type=`: a finite number in [lo, hi] (`above`: in (lo, hi])."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a number") from None
+        low_ok = v > lo if above else v >= lo
+        if not (math.isfinite(v) and low_ok and v <= hi):
+            span = f"{'(' if above else '['}{lo:g}, {hi:g}]"
+            raise argparse.ArgumentTypeError(f"{text}: expected a number in {span}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+SEED = int_in(0, MAX_SEED)
+WORKERS = int_in(1, MAX_WORKERS)
+SECONDS = float_in(0.0, MAX_SECONDS, above=True)
+
+
+def paths_spec(text: str) -> str:
+    """An argparse `type=` for --paths: random:K, K from 1 to MAX_RANDOM_PATHS."""
+    head, colon, tail = text.partition(":")
+    if head != "random" or not colon or not tail.isdigit() \
+            or not 1 <= int(tail) <= MAX_RANDOM_PATHS:
+        raise argparse.ArgumentTypeError(f"{text}: expected random:K with K from 1 to "
+                                         f"{MAX_RANDOM_PATHS}")
+    return text
+
+
+# ------------------------------------------------------------------- outputs
+def output_error(flag: str, path: str | Path, e: OSError) -> UsageError:
+    """One line for an output `flag` PATH that could not be written."""
+    return UsageError(f"{flag} {path}: cannot write: {e.strerror or e}")
+
+
+def check_output_file(flag: str, path: str | Path) -> None:
+    """Refuse, before any work, an output file whose folder is missing or that
+    names a folder."""
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{flag} {path}: is a folder, expected a file name")
+    if not p.parent.is_dir():
+        raise UsageError(f"{flag} {path}: folder {p.parent} does not exist")
+
+
+def check_run_folder(flag: str, path: str | Path) -> None:
+    """Refuse a run folder that is a link to nowhere (dangling, or a loop) or a file."""
+    p = Path(path)
+    if p.is_symlink() and not p.is_dir():
+        raise UsageError(f"{flag} {path}: a link to no folder (dangling, or a loop)")
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{flag} {path}: is a file, expected a run folder")

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from ..errors import InputError
+from .common import SEED, WORKERS
 
 # (stage-1 population, generations, steps), (stage-2 population, generations, steps), video s
 BUDGETS = {
@@ -68,8 +69,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def register_cli(sub, common) -> None:
     p = sub.add_parser("demo", help="small stage 1 + stage 2, then video, strip and plots")
     p.add_argument("--out", default="demo", help="folder for the runs and media (default: demo)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--seed", type=SEED, default=1)
+    p.add_argument("--workers", type=WORKERS, default=2)
     p.add_argument("--quick", action="store_true", help="a tiny budget (for tests)")
     p.add_argument("--overwrite", action="store_true", help="redo runs already in --out")
     p.set_defaults(func=cmd_demo)

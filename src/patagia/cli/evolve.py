@@ -9,14 +9,13 @@ from ..errors import UsageError
 from ..model.config import Config
 from ..runs import RunDir, RunDirError
 from ..stages.stage1 import RESUMABLE_KEYS, STAGE, evolve, seed_population
-from .common import command_config, examples
+from .common import SEED, WORKERS, check_run_folder, command_config, examples
 from .keys import refuse_unused
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
-    if args.workers < 1:
-        raise UsageError(f"--workers {args.workers}: expected at least 1")
     out = Path(args.out)
+    check_run_folder("--out", out)
     try:
         if args.resume:
             if args.config:
@@ -65,8 +64,8 @@ def register_cli(subparsers, common) -> None:
                    "patagia evolve --out runs/small --set ga.population=60 "
                    "--set ga.generations=20",
                    "patagia evolve --out runs/small --resume --set ga.generations=40"))
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    p.add_argument("--workers", type=int, default=1, help="flight threads (results do not "
+    p.add_argument("--seed", type=SEED, default=None, help="random seed (default 0)")
+    p.add_argument("--workers", type=WORKERS, default=1, help="flight threads (results do not "
                    "depend on it)")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder")
     mode = p.add_mutually_exclusive_group()

@@ -1,10 +1,12 @@
-"""The `patagia` command. Bad input: one line on stderr, exit 2; internal
-failure: exit 1."""
+"""The `patagia` command. Bad input or an output that cannot be written: one
+line on stderr, exit 2; a broken pipe: quiet, exit 141; internal failure: one
+line, exit 1 (`main`)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -13,7 +15,17 @@ import numpy as np
 from ..errors import InputError, UsageError
 from ..model.genome import random_genome
 from ..runs import load_creature_genome
-from .common import command_config, examples, flight_request
+from .common import (
+    SECONDS,
+    SEED,
+    Parser,
+    check_output_file,
+    command_config,
+    examples,
+    flight_request,
+    int_in,
+    output_error,
+)
 
 
 # ------------------------------------------------------------------ commands
@@ -31,9 +43,14 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
     from ..sim.develop import export_mjcf
 
     cfg = command_config(args, args.genome)
+    if args.output:
+        check_output_file("-o", args.output)
     xml = export_mjcf(load_creature_genome(args.genome, cfg), cfg)
     if args.output:
-        Path(args.output).write_text(xml)
+        try:  # a plain write: -o may be a device or a pipe (/dev/stdout)
+            Path(args.output).write_text(xml)
+        except OSError as e:
+            raise output_error("-o", args.output, e) from None
     else:
         sys.stdout.write(xml)
     return 0
@@ -44,11 +61,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ..sim.flight import FlightError, fly_one
 
     cfg = command_config(args, args.genome)
-    if args.seconds is not None and not args.seconds > 0:
-        raise UsageError(f"--seconds {args.seconds}: expected a positive number")
     genome, brain, path, steps = flight_request(args, cfg)
     if args.record is not None and Path(args.record).suffix.lower() not in (".csv", ".npz"):
         raise UsageError(f"--record {args.record}: expected a .csv or .npz file name")
+    if args.record is not None:
+        check_output_file("--record", args.record)
     creature = develop(genome, cfg)
     try:
         flight = fly_one(creature, cfg, steps, brain=brain, path=path,
@@ -59,7 +76,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.record is not None:
         from ..sim.recording import save_recording
 
-        save_recording(args.record, creature, flight)
+        try:
+            save_recording(args.record, creature, flight)
+        except OSError as e:
+            raise output_error("--record", args.record, e) from None
     result = flight.result
     metrics = result.metrics()
     if brain is not None:
@@ -99,7 +119,7 @@ def _common(p: argparse.ArgumentParser, example: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="patagia", description="Evolve flying creatures and their path-following brains.")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -108,8 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     gr = gsub.add_parser("random", help="print a random genome as JSON", **examples(
         "patagia genome random --seed 1 > creature.json",
         "patagia genome random --seed 2 --set 'genome.segments=[6, 8]' > wide.json"))
-    gr.add_argument("--seed", type=int, default=0)
-    gr.add_argument("--segments", type=int, help="wing segments per wing (4-10)")
+    gr.add_argument("--seed", type=SEED, default=0)
+    gr.add_argument("--segments", type=int_in(1, 10), help="wing segments per wing (4-10)")
     _common(gr, "'genome.segments=[6, 8]'")
     gr.set_defaults(func=cmd_genome_random)
 
@@ -127,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
                             "patagia simulate runs/s1 --seconds 100 --set sim.speed=30 --json",
                             "patagia simulate runs/s1 --brain runs/s2 --path course --json"))
     si.add_argument("genome", help="genome JSON file or run folder (flies its best)")
-    si.add_argument("--seconds", type=float, help="flight length (default: 500 steps = 25 s)")
+    si.add_argument("--seconds", type=SECONDS, help="flight length (default: 500 steps = 25 s)")
     si.add_argument("--no-aero", action="store_true", help="switch aerodynamics off")
     si.add_argument("--record", metavar="FILE", help="write the flight, step by step (.csv/.npz)")
     si.add_argument("--json", action="store_true", help="print one JSON object")
@@ -154,19 +174,57 @@ def _register_extensions(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command. The one boundary of errors: bad input (InputError) is one
+    line on stderr and exit 2, as is an output that cannot be written (a missing
+    folder, a full disk, no permission: OSError); a broken pipe on stdout (a
+    reader such as `head` that stopped reading) is quiet, exit 141 (128 +
+    SIGPIPE, as a shell reports a tool that SIGPIPE ended); Ctrl-C is exit 130;
+    anything else is a bug: "patagia: internal error: ..." and exit 1, with the
+    traceback only when PATAGIA_DEBUG=1 is set."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as e:  # argparse: usage errors exit 2 with one message
         return int(e.code or 0)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a full disk or a closed pipe shows here, not at exit
+        return code
     except InputError as e:
-        print(f"patagia: {e}", file=sys.stderr)
-        return 2
+        return _one_line(str(e), 2)
+    except BrokenPipeError:
+        _drop_stdout()
+        return 141
+    except OSError as e:
+        if e.filename is None:  # a write to stdout (files name themselves)
+            _drop_stdout()
+            return _one_line(f"cannot write to standard output: {e.strerror or e}", 2)
+        return _one_line(f"{e.filename}: {e.strerror or e}", 2)
     except KeyboardInterrupt:
         print("patagia: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # noqa: BLE001 (the last boundary: a bug, said in one line)
+        if os.environ.get("PATAGIA_DEBUG") == "1":
+            raise
+        return _one_line(f"internal error: {type(e).__name__}: {e} (PATAGIA_DEBUG=1 shows "
+                         "the traceback)", 1)
+
+
+def _one_line(message: str, code: int) -> int:
+    text = " ".join(message.split("\n")).strip()
+    print(f"patagia: {text}", file=sys.stderr)
+    return code
+
+
+def _drop_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush of what
+    could not be written does not fail again at exit."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError):  # stdout is no file (a test's capture)
+        pass
 
 
 if __name__ == "__main__":

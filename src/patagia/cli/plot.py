@@ -8,7 +8,7 @@ from typing import Any
 
 from ..errors import UsageError
 from ..viz.plots import compare_runs, write_figures
-from .common import command_config, examples
+from .common import SECONDS, command_config, examples
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -28,8 +28,6 @@ def cmd_plot(args: argparse.Namespace) -> int:
     src = Path(args.genome)
     if not src.exists():
         raise UsageError(f"no such genome file or run folder: {args.genome}")
-    if args.seconds is not None and not args.seconds > 0:
-        raise UsageError(f"--seconds {args.seconds}: expected a positive number")
     out = Path(args.output) if args.output else \
         (src / "plots" if src.is_dir() else src.with_name(src.stem + "-plots"))
     if out.exists() and not out.is_dir():
@@ -56,7 +54,7 @@ def register_cli(subparsers: Any, common: Any) -> None:
     p.add_argument("-o", "--output", metavar="DIR",
                    help="output folder (default: RUN/plots or GENOME-plots next to the genome)")
     p.add_argument("--svg", action="store_true", help="write SVG instead of PNG")
-    p.add_argument("--seconds", type=float,
+    p.add_argument("--seconds", type=SECONDS,
                    help="flight length (default: 500 steps = 25 s; with a brain the run's "
                         "stage2.steps, 1000 = 50 s)")
     p.add_argument("--brain", metavar="FILE_OR_RUN",

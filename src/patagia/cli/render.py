@@ -9,7 +9,15 @@ from typing import Any
 
 from ..errors import UsageError
 from ..viz.render import STRIP_EVERY, choose_gl_backend, render_still, render_video
-from .common import command_config, examples, flight_request
+from .common import (
+    MAX_SECONDS,
+    SECONDS,
+    command_config,
+    examples,
+    flight_request,
+    float_in,
+    int_in,
+)
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -25,12 +33,6 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise UsageError(f"--frame writes a picture: expected -o FILE.png, got {args.output}")
     if args.strip and args.frame is not None:
         raise UsageError("--strip and --frame: give one of them")
-    if args.seconds is not None and not args.seconds > 0:
-        raise UsageError(f"--seconds {args.seconds}: expected a positive number")
-    if not args.fps > 0:
-        raise UsageError(f"--fps {args.fps}: expected a positive number")
-    if args.every < 1:
-        raise UsageError(f"--every {args.every}: expected a positive number of steps")
     still = suffix == ".png"
     strip = still and args.frame is None
     width = args.width or (1600 if strip else 640)
@@ -79,17 +81,18 @@ def register_cli(subparsers: Any, common: Any) -> None:
     p.add_argument("genome", metavar="RUN_OR_GENOME", help="genome JSON file or run folder")
     p.add_argument("-o", "--output", required=True, metavar="FILE",
                    help="FILE.mp4 or FILE.gif (video), FILE.png (strip, or --frame)")
-    p.add_argument("--seconds", type=float,
+    p.add_argument("--seconds", type=SECONDS,
                    help="flight length (default: 500 steps = 25 s; with --brain 1000 steps)")
-    p.add_argument("--width", type=int, help="pixels (default 640; strip 1600)")
-    p.add_argument("--height", type=int, help="pixels (default 480; strip 600)")
-    p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
+    p.add_argument("--width", type=int_in(16, 8192), help="pixels (default 640; strip 1600)")
+    p.add_argument("--height", type=int_in(16, 8192), help="pixels (default 480; strip 600)")
+    p.add_argument("--fps", type=float_in(0.0, 1000.0, above=True), default=30.0,
+                   help="video frame rate (default 30)")
     p.add_argument("--forces", action="store_true", help="draw the aerodynamic force arrows")
     p.add_argument("--strip", action="store_true",
                    help="one picture of poses every --every steps (the paper's Fig. 18)")
-    p.add_argument("--every", type=int, default=STRIP_EVERY,
+    p.add_argument("--every", type=int_in(1, 10**6), default=STRIP_EVERY,
                    help=f"steps between strip poses (default {STRIP_EVERY})")
-    p.add_argument("--frame", type=float, metavar="T",
+    p.add_argument("--frame", type=float_in(0.0, MAX_SECONDS), metavar="T",
                    help="with -o FILE.png: the chase-camera frame at T seconds")
     p.add_argument("--no-films", action="store_true", help="hide the films")
     p.add_argument("--brain", metavar="FILE_OR_RUN",

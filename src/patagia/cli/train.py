@@ -10,15 +10,14 @@ from ..model.config import Config
 from ..model.paths import PathError, parse_paths_spec
 from ..runs import load_brain, load_creature_genome
 from ..stages.stage2 import train
-from .common import command_config, examples
+from .common import SEED, WORKERS, check_run_folder, command_config, examples, paths_spec
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     cfg = command_config(args)
     if args.optimizer:
         cfg.set("stage2.optimizer", args.optimizer)
-    if args.workers < 1:
-        raise UsageError(f"--workers {args.workers}: expected at least 1")
+    check_run_folder("--out", args.out)
     if args.resume and (args.config or args.init):
         raise UsageError("--resume continues with the run's saved config.toml: drop "
                           "--config/--init")
@@ -65,12 +64,13 @@ def register_cli(sub, common) -> None:
         "patagia train --creature runs/s1 --paths random:2 --init runs/s2 --out runs/s3"))
     tr.add_argument("--creature", help="genome JSON file or stage-1 run folder")
     tr.add_argument("--path", help="built-in path name or a path file (JSON/CSV)")
-    tr.add_argument("--paths", help="random:K — K fresh random paths per generation")
+    tr.add_argument("--paths", type=paths_spec,
+                    help="random:K — K fresh random paths per generation")
     tr.add_argument("--optimizer", choices=["ga", "cmaes"])
     tr.add_argument("--init", metavar="BRAIN_OR_RUN", help="start from this brain (same "
                     "creature and layout) instead of the zero network")
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--workers", type=int, default=2)
+    tr.add_argument("--seed", type=SEED, default=0)
+    tr.add_argument("--workers", type=WORKERS, default=2)
     tr.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
                     "('auto': the one started here; --workers threads per task)")
     tr.add_argument("--out", required=True, help="run folder")

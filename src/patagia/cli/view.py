@@ -9,17 +9,13 @@ from pathlib import Path
 from ..errors import UsageError
 from ..runs import load_brain, load_creature_genome, run_stage, trained_path
 from ..viz.viewer import run_choices, serve
-from .common import command_config, examples
+from .common import SECONDS, command_config, examples, int_in
 
 
 def cmd_view(args: argparse.Namespace) -> int:
     from ..model.paths import resolve
     from ..sim.flight import FlightError
 
-    if args.seconds is not None and not args.seconds > 0:
-        raise UsageError(f"--seconds {args.seconds}: expected a positive number")
-    if not 1 <= args.port <= 65535:
-        raise UsageError(f"--port {args.port}: expected 1 to 65535")
     source = Path(args.source)
     stage = run_stage(source) if source.is_dir() else None
     cfg = command_config(args, str(source) if stage is not None else None)
@@ -66,10 +62,11 @@ def register_cli(subparsers, common) -> None:
                    "individual; stage 2: its brain flies its training path or --path)")
     p.add_argument("--brain", help="stage-2 brain file or run folder (needs --path)")
     p.add_argument("--path", help="path for --brain: built-in name or file")
-    p.add_argument("--port", type=int, default=8080, help="port to serve on (default 8080)")
+    p.add_argument("--port", type=int_in(1, 65535), default=8080,
+                   help="port to serve on (default 8080)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind (default 127.0.0.1; 0.0.0.0 for every interface)")
-    p.add_argument("--seconds", type=float,
+    p.add_argument("--seconds", type=SECONDS,
                    help="flight length (default: the stage's episode, 25 s)")
     p.add_argument("--paused", action="store_true", help="start paused at t = 0")
     common(p, "sim.roll_rate=0.5")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..files import write_atomic
+from ..files import read_json, write_atomic
 from .genome import Genome, GenomeError
 
 FORMAT = "patagia.brain"
@@ -125,12 +125,7 @@ class Brain:
     @classmethod
     def load(cls, path: str | Path, ranges=None) -> Brain:
         p = Path(path)
-        try:
-            data = json.loads(p.read_text())
-        except OSError as e:
-            raise BrainError(f"cannot read brain {p}: {e.strerror or e}") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise BrainError(f"brain {p} is not valid JSON: {e}") from None
+        data = read_json(p, "brain", BrainError)
         try:
             return cls.from_dict(data, ranges)
         except BrainError as e:

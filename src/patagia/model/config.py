@@ -5,14 +5,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..files import parse_toml, read_toml
 
 DEG = math.pi / 180.0
+# physics substeps in one control step: past this a flight's step takes minutes
+MAX_SUBSTEPS = 1000
 
 
 class ConfigError(InputError):
@@ -25,23 +27,32 @@ def _rng(lo: float, hi: float) -> dict:
 
 @dataclass
 class GenomeRanges:
-    """Ranges of every gene (Table 1 and DESIGN.md §2.1); angles in radians."""
+    """Ranges of every gene (Table 1 and DESIGN.md §2.1); angles in radians. Each
+    bound is itself bounded (docs/model.md, "Input limits"): a creature outside
+    these cannot be built (a radius or density of 0, a wing of 1000 nested
+    segments) or flies in no meaningful way."""
 
-    body_radius: tuple[float, float] = (0.1, 0.4)
-    body_length: tuple[float, float] = (0.6, 1.6)
-    segments: tuple[int, int] = (4, 10)
-    segment_length: tuple[float, float] = (0.2, 0.8)
-    wing_radius: float = 0.05
-    psi: tuple[float, float] = (10 * DEG, 70 * DEG)
-    theta: tuple[float, float] = (0.0, 0.0)
-    theta_motion: float = 45 * DEG  # the θ joint moves ±45° in flight
-    cycle: tuple[float, float] = (0.2, 0.6)
-    control_points: tuple[int, int] = (2, 6)
-    tail_radius: tuple[float, float] = (0.2, 1.0)
-    tail_bend: tuple[float, float] = (-30 * DEG, 30 * DEG)
-    tail_twist: tuple[float, float] = (-30 * DEG, 30 * DEG)
-    tail_spread: tuple[float, float] = (30 * DEG, 120 * DEG)
-    density: float = 1000.0
+    body_radius: tuple[float, float] = field(default=(0.1, 0.4), metadata=_rng(0.01, 2.0))
+    body_length: tuple[float, float] = field(default=(0.6, 1.6), metadata=_rng(0.05, 10.0))
+    segments: tuple[int, int] = field(default=(4, 10), metadata=_rng(1, 10))
+    segment_length: tuple[float, float] = field(default=(0.2, 0.8), metadata=_rng(0.01, 5.0))
+    wing_radius: float = field(default=0.05, metadata=_rng(0.001, 1.0))
+    psi: tuple[float, float] = field(default=(10 * DEG, 70 * DEG),
+                                     metadata=_rng(-math.pi / 2, math.pi / 2))
+    theta: tuple[float, float] = field(default=(0.0, 0.0),
+                                       metadata=_rng(-math.pi / 2, math.pi / 2))
+    # the θ joint moves ±45° in flight
+    theta_motion: float = field(default=45 * DEG, metadata=_rng(0.0, math.pi / 2))
+    cycle: tuple[float, float] = field(default=(0.2, 0.6), metadata=_rng(0.01, 100.0))
+    control_points: tuple[int, int] = field(default=(2, 6), metadata=_rng(1, 32))
+    tail_radius: tuple[float, float] = field(default=(0.2, 1.0), metadata=_rng(0.01, 5.0))
+    tail_bend: tuple[float, float] = field(default=(-30 * DEG, 30 * DEG),
+                                           metadata=_rng(-math.pi / 2, math.pi / 2))
+    tail_twist: tuple[float, float] = field(default=(-30 * DEG, 30 * DEG),
+                                            metadata=_rng(-math.pi / 2, math.pi / 2))
+    tail_spread: tuple[float, float] = field(default=(30 * DEG, 120 * DEG),
+                                             metadata=_rng(1 * DEG, math.pi))
+    density: float = field(default=1000.0, metadata=_rng(1.0, 1e5))  # kg/m³
 
 
 @dataclass
@@ -64,8 +75,8 @@ class AeroConfig:
 
     enabled: bool = True
     rho: float = field(default=1.21, metadata=_rng(0.0, 1e3))
-    cl0: float = 0.15
-    cl_slope: float = 4.0
+    cl0: float = field(default=0.15, metadata=_rng(-10.0, 10.0))
+    cl_slope: float = field(default=4.0, metadata=_rng(0.0, 100.0))
     alpha_stall: float = field(default=17 * DEG, metadata=_rng(0.01, math.pi / 2))
     stall_sharpness: float = field(default=50.0, metadata=_rng(1e-3, 1e4))
     cd0: float = field(default=0.05, metadata=_rng(0.0, 10.0))
@@ -99,9 +110,9 @@ class FitnessConfig:
     """Stage-1 fitness (eq. 11) and its early ends."""
 
     steps: int = field(default=500, metadata=_rng(1, 10**7))
-    ka: float = 20.0
-    kb: float = 1.0
-    kc: float = 2.0
+    ka: float = field(default=20.0, metadata=_rng(-1e6, 1e6))
+    kb: float = field(default=1.0, metadata=_rng(-1e6, 1e6))
+    kc: float = field(default=2.0, metadata=_rng(-1e6, 1e6))
     cull_fraction: float = field(default=0.25, metadata=_rng(0.0, 1.0))
     cull_ratio: float = field(default=0.2, metadata=_rng(0.0, 1.0))
 
@@ -120,7 +131,7 @@ class GAConfig:
     tournament: float = field(default=0.9, metadata=_rng(0.5, 1.0))
     mutation_rate: float = field(default=0.1, metadata=_rng(0.0, 1.0))
     mutation_scale: float = field(default=0.1, metadata=_rng(0.0, 10.0))
-    crossover_points: tuple[int, int] = (1, 1)
+    crossover_points: tuple[int, int] = field(default=(1, 1), metadata=_rng(1, 1000))
 
 
 @dataclass
@@ -151,11 +162,11 @@ class Stage2Config:
     hidden_ratio: float = field(default=1.0, metadata=_rng(0.01, 4.0))  # H / inputs (1-2)
     init_scale: float = field(default=0.1, metadata=_rng(0.0, 100.0))  # initial weight std
     cmaes_sigma: float = field(default=0.1, metadata=_rng(1e-6, 100.0))
-    k1: float = 1.0
-    k2: float = 3.0
-    k3: float = 2.0
-    penalty_heading: float = 1e6  # P (eq. 13)
-    penalty_blowup: float = 2e6   # Q
+    k1: float = field(default=1.0, metadata=_rng(-1e6, 1e6))
+    k2: float = field(default=3.0, metadata=_rng(-1e6, 1e6))
+    k3: float = field(default=2.0, metadata=_rng(-1e6, 1e6))
+    penalty_heading: float = field(default=1e6, metadata=_rng(0.0, 1e12))  # P (eq. 13)
+    penalty_blowup: float = field(default=2e6, metadata=_rng(0.0, 1e12))   # Q
     check_alpha: float = field(default=0.25, metadata=_rng(0.0, 1.0))  # eq. 14 α
     # the GA's breeding (optimizer "ga"; search/ga.py), as ga.* for stage 1: the
     # elite fraction kept, and children that copy a parent (the fitter with
@@ -166,7 +177,7 @@ class Stage2Config:
     graft: float = field(default=0.3, metadata=_rng(0.0, 1.0))
     random: float = field(default=0.1, metadata=_rng(0.0, 1.0))
     tournament: float = field(default=0.9, metadata=_rng(0.5, 1.0))
-    crossover_points: tuple[int, int] = (1, 4)
+    crossover_points: tuple[int, int] = field(default=(1, 4), metadata=_rng(1, 1000))
     mutation_rate: float = field(default=0.05, metadata=_rng(0.0, 1.0))
     mutation_scale: float = field(default=0.1, metadata=_rng(0.0, 100.0))
     target_time: float = field(default=1.0, metadata=_rng(0.0, 100.0))  # τ, s
@@ -174,9 +185,10 @@ class Stage2Config:
     lookahead: int = field(default=3, metadata=_rng(1, 1000))  # segments searched ahead
     # completion: the arc length of the path passed within this distance, m
     reach_distance: float = field(default=20.0, metadata=_rng(0.0, 1e9))
-    position_scale: float = 0.02  # network input scales
-    velocity_scale: float = 0.02
-    gyro_scale: float = 1.0
+    # network input scales
+    position_scale: float = field(default=0.02, metadata=_rng(0.0, 1e3))
+    velocity_scale: float = field(default=0.02, metadata=_rng(0.0, 1e3))
+    gyro_scale: float = field(default=1.0, metadata=_rng(0.0, 1e3))
     # the gyro's 3 inputs: "rate" (body angular velocity, rad/s) or "gravity"
     # (the unit down direction in body axes: roll and pitch), DESIGN.md §2.6
     gyro: str = "rate"
@@ -238,17 +250,7 @@ class Config:
     @classmethod
     def load(cls, path: str | Path) -> Config:
         p = Path(path)
-        try:
-            text = p.read_text()
-        except OSError as e:
-            raise ConfigError(f"cannot read config {p}: {e.strerror or e}") from None
-        except UnicodeDecodeError:
-            raise ConfigError(f"config {p} is not UTF-8 text") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigError(f"config {p} is not valid TOML: {e}") from None
-        return cls.from_dict(data, where=str(p))
+        return cls.from_dict(read_toml(p, "config", ConfigError), where=str(p))
 
     def dumps(self) -> str:
         import tomli_w
@@ -331,6 +333,12 @@ class Config:
         if abs(ratio - round(ratio)) > 1e-6:
             raise ConfigError(f"sim.control_dt / sim.substep = {ratio:g}: expected a whole "
                               "number of substeps")
+        if not 1 <= round(ratio) <= MAX_SUBSTEPS:
+            raise ConfigError(f"sim.control_dt / sim.substep = {ratio:g}: expected 1 to "
+                              f"{MAX_SUBSTEPS} substeps per control step")
+        if self.stage1.energy and self.sim.gravity <= 0:
+            raise ConfigError("stage1.energy = true needs sim.gravity > 0 (the energy height "
+                              "z + v²/2g divides by it)")
 
 
 def _sections(cfg: Config) -> list[str]:
@@ -342,10 +350,26 @@ def _to_plain(v: Any) -> Any:
 
 
 def _parse_value(key: str, text: str) -> Any:
+    """One TOML value; a bare word is returned as is (the type checks judge it).
+    A line break would let the text go on as more TOML (a table, another key)
+    that is then dropped: refused."""
+    if "\n" in text or "\r" in text:
+        raise ConfigError(f"{key}: a --set value is one line (no line breaks)")
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text  # a bare word; type checks below will judge it
+        return parse_toml(f"v = {text}", f"--set {key}", ConfigError)["v"]
+    except ConfigError as e:
+        if "not valid TOML" in str(e):
+            return text
+        raise
+
+
+def _finite(v: float | int) -> float | None:
+    """`v` as a float, or None when it is not finite (or an integer beyond floats)."""
+    try:
+        x = float(v)
+    except OverflowError:
+        return None
+    return x if math.isfinite(x) else None
 
 
 def _coerce(key: str, current: Any, value: Any, f: dataclasses.Field) -> Any:
@@ -370,19 +394,23 @@ def _coerce(key: str, current: Any, value: Any, f: dataclasses.Field) -> Any:
     elif isinstance(current, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise bad("a number")
-        out = float(value)
-        if not math.isfinite(out):
+        out = _finite(value)
+        if out is None:
             raise bad("a finite number")
     elif isinstance(current, tuple):
         if not isinstance(value, list | tuple) or len(value) != len(current):
             raise bad(f"a list of {len(current)} numbers")
         items = []
         for cur, v in zip(current, value, strict=True):
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise bad(f"a list of {len(current)} numbers")
-            items.append(int(v) if isinstance(cur, int) and float(v).is_integer() else float(v))
-            if isinstance(cur, int) and not float(v).is_integer():
+            x = None if isinstance(v, bool) or not isinstance(v, int | float) else _finite(v)
+            if x is None:
+                raise bad(f"a list of {len(current)} finite numbers")
+            if isinstance(cur, int) and not x.is_integer():
                 raise bad(f"a list of {len(current)} integers")
+            items.append(int(x) if isinstance(cur, int) else x)
+        rng = f.metadata.get("range")
+        if rng is not None and not all(rng[0] <= x <= rng[1] for x in items):
+            raise ConfigError(f"{key} = {value!r}: expected values in [{rng[0]:g}, {rng[1]:g}]")
         return tuple(items)
     else:
         raise bad(type(current).__name__)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..files import parse_json, read_json
 from .config import GenomeRanges
 
 FORMAT = "patagia.genome"
@@ -86,23 +87,14 @@ class Genome:
 
     @classmethod
     def from_json(cls, text: str, ranges: GenomeRanges | None = None) -> Genome:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise GenomeError(f"genome is not valid JSON: {e}") from None
-        return cls.from_dict(data, ranges)
+        return cls.from_dict(parse_json(text, "genome", GenomeError), ranges)
 
     @classmethod
     def load(cls, path: str | Path, ranges: GenomeRanges | None = None) -> Genome:
         p = Path(path)
+        data = read_json(p, "genome", GenomeError)
         try:
-            text = p.read_text()
-        except OSError as e:
-            raise GenomeError(f"cannot read genome {p}: {e.strerror or e}") from None
-        except UnicodeDecodeError:
-            raise GenomeError(f"genome {p} is not UTF-8 text") from None
-        try:
-            return cls.from_json(text, ranges)
+            return cls.from_dict(data, ranges)
         except GenomeError as e:
             raise GenomeError(f"{p}: {e}") from None
 

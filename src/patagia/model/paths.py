@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import InputError
+from ..files import parse_json, read_text
 
 if TYPE_CHECKING:
     from .config import Config
@@ -79,12 +80,7 @@ def check_waypoints(w: np.ndarray, name: str) -> None:
 
 def load_path(path: str | Path) -> FlightPath:
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise PathError(f"cannot read path {p}: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise PathError(f"path {p} is not UTF-8 text") from None
+    text = read_text(p, "path", PathError)
     if p.suffix.lower() == ".csv":
         lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
         if not lines or [c.strip() for c in lines[0].split(",")] != ["x", "y", "z"]:
@@ -99,10 +95,7 @@ def load_path(path: str | Path) -> FlightPath:
             except ValueError:
                 raise PathError(f"path {p}: line {k} is not three numbers: {ln[:40]!r}") from None
         return FlightPath(p.stem, np.array(rows).reshape(-1, 3))
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise PathError(f"path {p} is not valid JSON: {e}") from None
+    data = parse_json(text, f"path {p}", PathError)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise PathError(f"path {p}: expected a JSON object with format {FORMAT!r}")
     if data.get("version") != VERSION:
