@@ -58,16 +58,26 @@ def flight_request(args: argparse.Namespace, cfg: Config):
             raise UsageError(f"brain {args.brain} was trained for another creature than "
                              f"{args.genome}")
         path = resolve(args.path, cfg.stage2.path_glide_ratio)
-    default_steps = cfg.stage2.steps if brain else cfg.fitness.steps
-    steps = default_steps if args.seconds is None else \
-        max(1, round(args.seconds / cfg.sim.control_dt))
-    return genome, brain, path, steps
+    return genome, brain, path, flight_steps(args.seconds, cfg, brain is not None)
+
+
+def flight_steps(seconds: float | None, cfg: Config, with_brain: bool) -> int:
+    """Control steps of a --seconds flight (None: the config's steps); at most
+    MAX_STEPS, as the config's own step counts."""
+    if seconds is None:
+        return cfg.stage2.steps if with_brain else cfg.fitness.steps
+    steps = max(1, round(seconds / cfg.sim.control_dt))
+    if steps > MAX_STEPS:
+        raise UsageError(f"--seconds {seconds:g}: {steps} steps of sim.control_dt = "
+                         f"{cfg.sim.control_dt:g} s, expected at most {MAX_STEPS}")
+    return steps
 
 
 # ------------------------------------------------------------- numeric flags
 # Every numeric flag has a range, checked as argparse parses it (docs/model.md,
 # "Input limits"): a value outside is one line and exit 2 before anything runs.
 MAX_SEED = 2**63 - 1
+MAX_STEPS = 10**7  # as fitness.steps and stage2.steps
 MAX_SECONDS = 1e5  # a flight of 2 * 10^6 control steps: hours to fly, GBs to record
 MAX_WORKERS = 256
 MAX_RANDOM_PATHS = 100

@@ -8,7 +8,7 @@ from typing import Any
 
 from ..errors import UsageError
 from ..viz.plots import compare_runs, write_figures
-from .common import SECONDS, command_config, examples
+from .common import SECONDS, command_config, examples, flight_steps
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
@@ -33,6 +33,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"-o {out}: exists and is not a folder")
     cfg = command_config(args, args.genome)
+    flight_steps(args.seconds, cfg, bool(args.brain))  # refuses a flight too long to fly
     for p in write_figures(args.genome, cfg, out, svg=args.svg, seconds=args.seconds,
                            brain=args.brain, path=args.path):
         print(f"wrote {p}")

@@ -9,7 +9,7 @@ from pathlib import Path
 from ..errors import UsageError
 from ..runs import load_brain, load_creature_genome, run_stage, trained_path
 from ..viz.viewer import run_choices, serve
-from .common import SECONDS, command_config, examples, int_in
+from .common import SECONDS, command_config, examples, flight_steps, int_in
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -39,9 +39,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         if stage == "stage1":
             choices = run_choices(source, cfg)
             genome = choices.genome(choices.generation_labels()[0], "best", cfg)
-    default_steps = cfg.stage2.steps if brain else cfg.fitness.steps
-    steps = default_steps if args.seconds is None else \
-        max(1, round(args.seconds / cfg.sim.control_dt))
+    steps = flight_steps(args.seconds, cfg, brain is not None)
     try:
         serve(genome, cfg, steps, args.host, args.port, brain, path, choices,
               playing=not args.paused, announce=lambda line: print(line, flush=True))
