@@ -315,3 +315,12 @@ def test_ctrl_c_is_exit_130(capsys, work: Path, monkeypatch):
 
     monkeypatch.setattr(cli_main, "cmd_genome_random", interrupted)
     assert refused(capsys, "genome", "random", code=130) == "patagia: interrupted"
+
+
+def test_a_resumed_run_whose_meta_seed_is_no_integer_is_one_line(capsys, work: Path):
+    assert main(["evolve", "--out", "run", *TINY]) == 0
+    meta = json.loads((work / "run" / "meta.json").read_text())
+    meta["seed"] = "x"
+    (work / "run" / "meta.json").write_text(json.dumps(meta))
+    capsys.readouterr()
+    refused(capsys, "evolve", "--out", "run", "--resume", "--quiet", needle="seed 'x'")

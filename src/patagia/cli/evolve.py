@@ -26,7 +26,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                                  "has its generations")
             run = RunDir.open(out, STAGE)
             meta = run.meta()
-            seed = int(meta.get("seed", 0))
+            seed = meta.get("seed", 0)
+            if not isinstance(seed, int) or isinstance(seed, bool):
+                raise UsageError(f"{out / 'meta.json'}: seed {seed!r}, expected an integer")
             if args.seed is not None and args.seed != seed:
                 raise UsageError(f"--seed {args.seed}: the run in {out} uses seed {seed}")
             refuse_unused(args)
