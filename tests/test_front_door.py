@@ -324,3 +324,13 @@ def test_a_resumed_run_whose_meta_seed_is_no_integer_is_one_line(capsys, work: P
     (work / "run" / "meta.json").write_text(json.dumps(meta))
     capsys.readouterr()
     refused(capsys, "evolve", "--out", "run", "--resume", "--quiet", needle="seed 'x'")
+
+
+def test_an_os_error_without_a_file_is_one_line(capsys, work: Path, monkeypatch):
+    cli_main = importlib.import_module("patagia.cli.main")
+
+    def unbound(args):
+        raise OSError(99, "Cannot assign requested address")
+
+    monkeypatch.setattr(cli_main, "cmd_genome_random", unbound)
+    assert refused(capsys, "genome", "random") == "patagia: Cannot assign requested address"

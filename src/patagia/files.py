@@ -7,7 +7,14 @@ name): the content goes to a fresh temporary file next to the target (NAME.tmp;
 any file or link already there is removed first, and the new one is created
 with O_EXCL | O_NOFOLLOW, so it is never an existing file or a link's target),
 is flushed to disk, then renamed over the target. A write that fails removes
-its temporary file. A bottom layer, like errors: it imports nothing of patagia."""
+its temporary file.
+
+Every JSON or TOML file patagia reads (genomes, brains, paths, configs, run
+folders' files) goes through `read_json`/`parse_json` or `read_toml`/
+`parse_toml`: a file over a size limit, nesting past a depth limit, or a number
+past the digit and float limits is refused with one line naming the file, as
+the caller's InputError kind (docs/model.md, "Input limits"). A bottom layer,
+like errors: it imports nothing of patagia."""
 
 from __future__ import annotations
 

@@ -5,6 +5,7 @@ line, exit 1 (`main`)."""
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import os
 import sys
@@ -196,10 +197,12 @@ def main(argv: list[str] | None = None) -> int:
         _drop_stdout()
         return 141
     except OSError as e:
-        if e.filename is None:  # a write to stdout (files name themselves)
+        if e.filename is not None:
+            return _one_line(f"{e.filename}: {e.strerror or e}", 2)
+        if e.errno in _FULL:  # a write to stdout: files name themselves
             _drop_stdout()
             return _one_line(f"cannot write to standard output: {e.strerror or e}", 2)
-        return _one_line(f"{e.filename}: {e.strerror or e}", 2)
+        return _one_line(str(e.strerror or e), 2)  # a socket, a device
     except KeyboardInterrupt:
         print("patagia: interrupted", file=sys.stderr)
         return 130
@@ -208,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
             raise
         return _one_line(f"internal error: {type(e).__name__}: {e} (PATAGIA_DEBUG=1 shows "
                          "the traceback)", 1)
+
+
+# the errors of a write that found no room: on stdout, a full disk or device
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO)
 
 
 def _one_line(message: str, code: int) -> int:
