@@ -9,14 +9,13 @@ from ..errors import UsageError
 from ..model.config import Config
 from ..runs import RunDir, RunDirError
 from ..stages.stage1 import RESUMABLE_KEYS, STAGE, evolve, seed_population
-from .common import command_config, examples
+from .common import SEED, WORKERS, check_run_folder, command_config, examples
 from .keys import refuse_unused
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
-    if args.workers < 1:
-        raise UsageError(f"--workers {args.workers}: expected at least 1")
     out = Path(args.out)
+    check_run_folder("--out", out)
     try:
         if args.resume:
             if args.config:
@@ -27,7 +26,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
                                  "has its generations")
             run = RunDir.open(out, STAGE)
             meta = run.meta()
-            seed = int(meta.get("seed", 0))
+            seed = meta.get("seed", 0)
+            if not isinstance(seed, int) or isinstance(seed, bool):
+                raise UsageError(f"{out / 'meta.json'}: seed {seed!r}, expected an integer")
             if args.seed is not None and args.seed != seed:
                 raise UsageError(f"--seed {args.seed}: the run in {out} uses seed {seed}")
             refuse_unused(args)
@@ -65,8 +66,8 @@ def register_cli(subparsers, common) -> None:
                    "patagia evolve --out runs/small --set ga.population=60 "
                    "--set ga.generations=20",
                    "patagia evolve --out runs/small --resume --set ga.generations=40"))
-    p.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
-    p.add_argument("--workers", type=int, default=1, help="flight threads (results do not "
+    p.add_argument("--seed", type=SEED, default=None, help="random seed (default 0)")
+    p.add_argument("--workers", type=WORKERS, default=1, help="flight threads (results do not "
                    "depend on it)")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder")
     mode = p.add_mutually_exclusive_group()
