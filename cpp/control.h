@@ -11,12 +11,15 @@ struct CyclePoint {
   double cos_phi = 1.0;
 };
 
+// The segment index is always in [0, n - 1], whatever t and cycle are: a NaN
+// or infinite time gives segment 0 and a NaN cos(phi), never an out-of-range
+// index (a double -> int conversion of NaN is undefined behaviour).
 inline CyclePoint cycle_point(int n, double cycle, double t) {
   double tau = std::fmod(t, cycle);
   if (tau < 0.0) tau += cycle;
   const double x = n * tau / cycle;
-  int k = static_cast<int>(x);
-  if (k >= n) k = n - 1;
+  int k = 0;                                          // x < 1, and NaN
+  if (x >= 1.0) k = x < n ? static_cast<int>(x) : n - 1;
   return {k, std::cos((x - k) * 3.14159265358979323846)};
 }
 

@@ -2,10 +2,19 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
 namespace patagia {
 
 void Path::finalize() {
+  for (const Vec3& q : points)
+    for (double c : q)
+      if (!(std::fabs(c) <= kMaxCoordinate))
+        throw std::invalid_argument("path: every coordinate must be a finite number within "
+                                    "+-1e100 m");
+  if (lookahead < 0) throw std::invalid_argument("path: lookahead must be >= 0");
+  if (!std::isfinite(target_time) || !std::isfinite(target_min))
+    throw std::invalid_argument("path: target_time and target_min must be finite numbers");
   arc.assign(points.size(), 0.0);
   for (size_t i = 1; i < points.size(); ++i) {
     double d2 = 0.0;
@@ -19,7 +28,7 @@ void Path::finalize() {
 
 Vec3 Path::at(double s) const {
   if (points.empty()) return {0.0, 0.0, 0.0};
-  if (s <= 0.0 || points.size() == 1) return points.front();
+  if (!(s > 0.0) || points.size() == 1) return points.front();  // NaN too: no index from it
   if (s >= length()) return points.back();
   const size_t i = std::upper_bound(arc.begin(), arc.end(), s) - arc.begin();  // arc[i-1] <= s < arc[i]
   const double len = arc[i] - arc[i - 1];
@@ -50,7 +59,7 @@ ClosestPoint closest_point(const Path& path, const double pos[3], int from) {
     return best;
   }
   from = std::clamp(from, 0, n - 1);
-  const int to = std::min(n - 1, from + path.lookahead);
+  const int to = std::min(n - 1, from + std::min(path.lookahead, n));  // no int overflow
   for (int i = from; i <= to; ++i) {
     const Vec3& a = path.points[i];
     const Vec3& b = path.points[i + 1];

@@ -8,6 +8,11 @@
 
 namespace patagia {
 
+// The largest waypoint coordinate the core accepts, m. Within it every square
+// and product of the closest-point search (coordinates, and positions MuJoCo
+// keeps within 1e10) stays finite; model/paths.py accepts far less (1e6 m).
+constexpr double kMaxCoordinate = 1e100;
+
 struct Path {
   std::vector<Vec3> points;      // waypoints, world frame, >= 2
   std::vector<double> arc;       // cumulative arc length at each waypoint
@@ -16,7 +21,10 @@ struct Path {
   double target_time = 0.0;      // tau: target lies |v| * tau ahead ...
   double target_min = 0.0;       // ... but at least this far along the path, m
 
-  void finalize();               // fills `arc`; call after setting points
+  // Checks the numbers (throws std::invalid_argument: a coordinate that is
+  // not finite or beyond kMaxCoordinate, a negative lookahead, a target
+  // setting that is not finite) and fills `arc`; call after setting them all.
+  void finalize();
   double length() const { return arc.empty() ? 0.0 : arc.back(); }
   Vec3 at(double s) const;       // point at arc length s (clamped to [0, length])
   Vec3 direction(int segment) const;  // unit direction of a segment
