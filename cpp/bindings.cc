@@ -1,4 +1,8 @@
-// nanobind module patagia._core: bindings only; checks and docs live in Python.
+// nanobind module patagia._core: bindings only; docs and the user-facing checks
+// live in Python. The core trusts no number it is handed: make_creature, the
+// flight's check and Path::finalize refuse what would not be finite or in
+// range (ValueError here), and the sizes of the arrays are checked below.
+#include <cmath>
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -105,6 +109,15 @@ OutArray py_aero_wrench(const PyCreature& py, CArray qpos, CArray qvel,
   return to_numpy(aero_wrench(py.creature, qpos.data(), qvel.data(), params,
                               {tail_bend, tail_twist, tail_spread}),
                   {static_cast<size_t>(m->nbody), 6});
+}
+
+// A position for the path queries: 3 finite values within the path's own
+// coordinate bound (a flight's positions always are).
+void check_position(const CArray& pos) {
+  if (pos.size() != 3) throw nb::value_error("position must have 3 values");
+  for (size_t i = 0; i < 3; ++i)
+    if (!(std::fabs(pos.data()[i]) <= kMaxCoordinate))
+      throw nb::value_error("position must be finite numbers within +-1e100 m");
 }
 
 nb::dict patches_dict(const std::vector<Patch>& patches) {
@@ -291,6 +304,12 @@ NB_MODULE(_core, m) {
              if (w1.size() != static_cast<size_t>(n_in) * n_hidden ||
                  w2.size() != static_cast<size_t>(n_out) * n_hidden)
                throw nb::value_error("w1 must be (n_hidden, n_in) and w2 (n_out, n_hidden)");
+             auto finite = [](const CArray& a) {
+               for (size_t i = 0; i < a.size(); ++i)
+                 if (!std::isfinite(a.data()[i])) return false;
+               return true;
+             };
+             if (!finite(w1) || !finite(w2)) throw nb::value_error("brain weights must be finite");
              new (self) Brain();
              self->n_in = n_in, self->n_hidden = n_hidden, self->n_out = n_out;
              self->w1.assign(w1.data(), w1.data() + w1.size());
@@ -330,6 +349,7 @@ NB_MODULE(_core, m) {
       .def("at", [](const Path& p, double s) { Vec3 v = p.at(s); return nb::make_tuple(v[0], v[1], v[2]); })
       .def("closest_point",
            [](const Path& p, CArray pos, int from) {
+             check_position(pos);
              ClosestPoint c = closest_point(p, pos.data(), from);
              return nb::make_tuple(c.segment, c.arc, c.distance,
                                    nb::make_tuple(c.point[0], c.point[1], c.point[2]));
@@ -338,6 +358,7 @@ NB_MODULE(_core, m) {
            "(segment, arc length s*, distance, point) of the closest point, searched from `segment`")
       .def("target_point",
            [](const Path& p, CArray pos, int from, double speed) {
+             check_position(pos);
              ClosestPoint c = closest_point(p, pos.data(), from);
              Vec3 t = target_point(p, c, speed);
              return nb::make_tuple(t[0], t[1], t[2]);
@@ -368,6 +389,8 @@ NB_MODULE(_core, m) {
         "aero"_a, "alpha"_a, "Lift and drag coefficients at angle of attack alpha (rad).");
   m.def("patch_force",
         [](const AeroParams& p, double area, CArray normal, CArray forward, CArray vel) {
+          if (normal.size() != 3 || forward.size() != 3 || vel.size() != 3)
+            throw nb::value_error("normal, forward and velocity must have 3 values each");
           double f[3];
           const double alpha = patch_force(p, area, normal.data(), forward.data(),
                                            vel.data(), f);

@@ -52,6 +52,86 @@ double max_body_speed(const mjModel* m, const mjData* d) {
   return fastest;
 }
 
+// Every value finite (no NaN, no infinity): v * 0 is 0 for a finite v and NaN
+// otherwise (no -ffast-math, so the compiler keeps it), summed on four
+// independent chains; cheap enough for every substep (about 30 ns for 120).
+bool all_finite(const double* v, int n) {
+  double z[4] = {0.0, 0.0, 0.0, 0.0};
+  int i = 0;
+  for (; i + 4 <= n; i += 4)
+    for (int k = 0; k < 4; ++k) z[k] += v[i + k] * 0.0;
+  for (; i < n; ++i) z[0] += v[i] * 0.0;
+  return (z[0] + z[1]) + (z[2] + z[3]) == 0.0;
+}
+
+bool all_finite(const std::vector<double>& v) {
+  return all_finite(v.data(), static_cast<int>(v.size()));
+}
+
+// The numbers handed to the core are checked once, where they come in: what
+// the loop then computes from them stays finite and every index in range.
+void require(bool ok, const char* what) {
+  if (!ok) throw std::invalid_argument(what);
+}
+
+void require_finite(double value, const char* owner, const char* name) {
+  if (!std::isfinite(value))
+    throw std::invalid_argument(std::string(owner) + "." + name + " must be a finite number");
+}
+
+void check_aero(const AeroParams& p) {
+  if (!p.enabled) return;
+  for (const auto& [name, value] :
+       {std::pair<const char*, double>{"rho", p.rho}, {"cl0", p.cl0}, {"cl_slope", p.cl_slope},
+        {"alpha_stall", p.alpha_stall}, {"stall_sharpness", p.stall_sharpness},
+        {"cd0", p.cd0}, {"induced", p.induced}, {"cd_max", p.cd_max},
+        {"body_cd", p.body_cd}})
+    require_finite(value, "aero", name);
+}
+
+// Every index of the spec is one of the model's, every number finite and of
+// its sign, the cycle no shorter than a physics substep (the loop starts at
+// most one cycle per substep then).
+void check_spec(const mjModel* m, const CreatureSpec& spec) {
+  require(m != nullptr, "creature: no model");
+  auto body = [m](int b) { return b >= 1 && b < m->nbody; };
+  require(body(spec.fuselage_body), "creature: fuselage_body is not a body of the model");
+  // the start state and the measured position are the free joint's qpos and qvel
+  require(m->njnt >= 1 && m->jnt_type[0] == mjJNT_FREE && m->jnt_qposadr[0] == 0 &&
+              m->jnt_dofadr[0] == 0 && m->jnt_bodyid[0] == spec.fuselage_body,
+          "creature: the model's first joint must be the fuselage's free joint");
+  for (const auto& [name, value] :
+       {std::pair<const char*, double>{"fuselage_radius", spec.fuselage_radius},
+        {"fuselage_length", spec.fuselage_length}, {"tail_radius", spec.tail_radius},
+        {"tail_bend", spec.tail_bend}, {"tail_twist", spec.tail_twist},
+        {"tail_spread", spec.tail_spread}, {"tail_vertex[0]", spec.tail_vertex[0]},
+        {"tail_vertex[1]", spec.tail_vertex[1]}, {"tail_vertex[2]", spec.tail_vertex[2]}})
+    require_finite(value, "creature", name);
+  require(spec.fuselage_radius >= 0.0 && spec.fuselage_length >= 0.0 && spec.tail_radius >= 0.0,
+          "creature: fuselage and tail sizes must be >= 0");
+  require(all_finite(spec.film_vertices), "creature.film_vertices must be finite numbers");
+  for (int b : spec.film_body)
+    require(body(b), "creature: a film_body entry is not a body of the model");
+  require(spec.film_subdivisions >= 0 && spec.film_subdivisions <= 1000,
+          "creature.film_subdivisions must be in [0, 1000]");
+  const size_t na = spec.act_qposadr.size();
+  require(na <= static_cast<size_t>(m->nu), "creature: more actuators than the model has");
+  for (size_t j = 0; j < na && j < spec.act_dofadr.size(); ++j)
+    require(spec.act_qposadr[j] >= 0 && spec.act_qposadr[j] < m->nq &&
+            spec.act_dofadr[j] >= 0 && spec.act_dofadr[j] < m->nv,
+            "creature: an actuator's qposadr or dofadr is not one of the model's");
+  require(all_finite(spec.act_amplitude) && all_finite(spec.act_kp) && all_finite(spec.act_kv) &&
+          all_finite(spec.act_tau_max) && all_finite(spec.act_points),
+          "creature: actuator amplitudes, gains, torque limits and control points must be "
+          "finite numbers");
+  for (double kp : spec.act_kp) require(kp > 0.0, "creature.act_kp must be > 0");
+  for (double kv : spec.act_kv) require(kv >= 0.0, "creature.act_kv must be >= 0");
+  for (double t : spec.act_tau_max) require(t >= 0.0, "creature.act_tau_max must be >= 0");
+  require(std::isfinite(spec.cycle) && spec.cycle >= m->opt.timestep,
+          "creature.cycle must be a finite number of seconds, at least one physics substep");
+  require(std::isfinite(spec.mass) && spec.mass > 0.0, "creature.mass must be a finite number > 0");
+}
+
 }  // namespace
 
 ErrorGuard::ErrorGuard() {
@@ -74,6 +154,7 @@ ErrorGuard::~ErrorGuard() {
 }
 
 Creature make_creature(const mjModel* model, const CreatureSpec& spec) {
+  check_spec(model, spec);
   Creature c;
   c.model = model;
   c.fuselage = {spec.fuselage_body, spec.fuselage_radius, spec.fuselage_length};
@@ -143,8 +224,8 @@ class Flight {
     check();
     start();
     while (step_ < s_.steps && end_ == EndReason::kTimeout) {
-      if (brain_) think();
-      if (!fly_substeps() || !measure()) break;  // a blow-up ends the flight
+      // a blow-up ends the flight: outputs, controls, forces or state not finite
+      if ((brain_ && !think()) || !fly_substeps() || !measure()) break;
       ++step_;
       score();
       if (s_.record) record();
@@ -156,17 +237,58 @@ class Flight {
  private:
   // The creature, brain and settings fit together.
   void check() {
-    if (std::fabs(m_->opt.timestep * s_.substeps - s_.control_dt) > 1e-9 * s_.control_dt)
-      throw std::invalid_argument("model timestep * substeps must equal control_dt");
+    const double dt = m_->opt.timestep;
+    require(s_.substeps >= 1 && s_.control_dt > 0.0 && std::isfinite(s_.control_dt) &&
+                std::fabs(dt * s_.substeps - s_.control_dt) <= 1e-9 * s_.control_dt,
+            "model timestep * substeps must equal control_dt");
+    check_settings();
     nu_ = static_cast<int>(c_.actuators.size());
     n_points_ = nu_ ? static_cast<int>(c_.actuators[0].points.size()) : 0;
     for (const Actuator& a : c_.actuators)
       if (static_cast<int>(a.points.size()) != n_points_ || n_points_ < 1)
         throw std::invalid_argument("every controller needs the same number (>= 1) of points");
-    if (!(c_.cycle > 0.0)) throw std::invalid_argument("cycle duration must be positive");
+    require(std::isfinite(c_.cycle) && c_.cycle >= dt,
+            "cycle duration must be a finite number, at least one physics substep");
     if (brain_ && (brain_->layout.n_wing != nu_ ||
                    !brain_->layout.fits(brain_->n_in, brain_->n_out)))
       throw std::invalid_argument("brain layout does not match the creature");
+  }
+
+  // Every setting the flight uses is a finite number (blowup_speed may be
+  // +inf, cull_threshold -inf) and every range is ordered, so what the loop
+  // computes from them is finite; the stage-2 D output no shorter than a
+  // physics substep (at most one cycle starts per substep).
+  void check_settings() const {
+    const char* kS = "settings";
+    for (const auto& [name, value] :
+         {std::pair<const char*, double>{"ka", s_.ka}, {"kb", s_.kb}, {"kc", s_.kc},
+          {"altitude", s_.altitude}, {"speed", s_.speed}, {"roll_rate", s_.roll_rate}})
+      require_finite(value, kS, name);
+    require(s_.blowup_speed > 0.0, "settings.blowup_speed must be a number > 0");
+    require(s_.cull_step <= 0 || !std::isnan(s_.cull_threshold),
+            "settings.cull_threshold must be a number");
+    check_aero(s_.aero);
+    if (path_) {
+      for (const auto& [name, value] :
+           {std::pair<const char*, double>{"k1", s_.k1}, {"k2", s_.k2}, {"k3", s_.k3},
+            {"penalty_heading", s_.penalty_heading}, {"penalty_blowup", s_.penalty_blowup},
+            {"check_time", s_.check_time}, {"reach_distance", s_.reach_distance}})
+        require_finite(value, kS, name);
+    }
+    if (brain_) {
+      for (const auto& [name, value] :
+           {std::pair<const char*, double>{"cycle_min", s_.cycle_min},
+            {"cycle_max", s_.cycle_max}, {"tail_bend_min", s_.tail_bend_min},
+            {"tail_bend_max", s_.tail_bend_max}, {"tail_twist_max", s_.tail_twist_max},
+            {"tail_spread_min", s_.tail_spread_min}, {"tail_spread_max", s_.tail_spread_max},
+            {"position_scale", s_.position_scale}, {"velocity_scale", s_.velocity_scale},
+            {"gyro_scale", s_.gyro_scale}})
+        require_finite(value, kS, name);
+      require(s_.cycle_min >= m_->opt.timestep && s_.cycle_min <= s_.cycle_max,
+              "settings: cycle_min must be at least one physics substep and <= cycle_max");
+      require(s_.tail_bend_min <= s_.tail_bend_max && s_.tail_spread_min <= s_.tail_spread_max,
+              "settings: tail_bend_min <= tail_bend_max and tail_spread_min <= tail_spread_max");
+    }
   }
 
   // Start state, the first target point, recording row 0.
@@ -223,10 +345,16 @@ class Flight {
   }
 
   // The network's step: its outputs, and the tail pose, which acts every
-  // control step (wing scaling, phase and D wait for the next cycle).
-  void think() {
+  // control step (wing scaling, phase and D wait for the next cycle). False,
+  // a blow-up, when an output is NaN (weights so large that a sum reached
+  // inf - inf): it would reach the cycle, the phases and the tail.
+  bool think() {
     network_inputs();
     brain_->forward(in_.data(), hidden_.data(), out_.data());
+    if (!all_finite(out_)) {
+      end_ = EndReason::kBlowup;
+      return false;
+    }
     const double* o = out_.data() + brain_->layout.out_tail;
     tail_pose_.bend = std::clamp(c_.tail_pose.bend + o[0] * s_.tail_bend_max, s_.tail_bend_min,
                                  s_.tail_bend_max);
@@ -234,6 +362,7 @@ class Flight {
     tail_pose_.spread = std::clamp(
         c_.tail_pose.spread + o[2] * 0.5 * (s_.tail_spread_max - s_.tail_spread_min),
         s_.tail_spread_min, s_.tail_spread_max);
+    return true;
   }
 
   // A controller cycle starts: hold the network's latest scaling, phase and
@@ -272,7 +401,8 @@ class Flight {
   }
 
   // The physics substeps of one control step: controllers, servos, aero,
-  // mj_step2. False when the state diverged (a blow-up).
+  // mj_step2. False, a blow-up, when a control or force is not finite or the
+  // state diverged.
   bool fly_substeps() {
     for (int k = 0; k < s_.substeps; ++k) {
       // a controller cycle starts (the first at t = 0): sample scaling, phase
@@ -287,6 +417,12 @@ class Flight {
       servo_controls();
       if (s_.aero.enabled) {
         apply_aero(m_, d_, s_.aero, c_.films, c_.tail, tail_pose_, c_.fuselage, &aero_scratch_);
+      }
+      // nothing that is not finite goes into MuJoCo (a force that overflowed)
+      if (!all_finite(d_->ctrl, nu_) ||
+          (s_.aero.enabled && !all_finite(d_->xfrc_applied, 6 * m_->nbody))) {
+        end_ = EndReason::kBlowup;
+        return false;
       }
       if (inputs_) {  // the benchmark replays these through bare mj_step
         inputs_->insert(inputs_->end(), d_->ctrl, d_->ctrl + m_->nu);
@@ -467,11 +603,12 @@ Result run_episode(const Job& job, const EpisodeSettings& s, std::vector<double>
 }
 
 double bare_steps(const Creature& c, const EpisodeSettings& s, int n) {
+  require(n >= 0 && s.substeps >= 1, "bare_steps: n must be >= 0 and substeps >= 1");
   ErrorGuard guard;
   const mjModel* m = c.model;
   // fly the real episode once, logging every substep's controls and forces ...
   EpisodeSettings logged = s;
-  logged.steps = (n + s.substeps - 1) / s.substeps;
+  logged.steps = static_cast<int>((static_cast<long long>(n) + s.substeps - 1) / s.substeps);
   logged.record = false;
   std::vector<double> inputs;
   run_episode(Job{&c, nullptr, nullptr}, logged, &inputs);
@@ -501,8 +638,12 @@ double bare_steps(const Creature& c, const EpisodeSettings& s, int n) {
 
 std::vector<double> aero_wrench(const Creature& c, const double* qpos, const double* qvel,
                                 const AeroParams& params, const TailPose& pose) {
-  ErrorGuard guard;
   const mjModel* m = c.model;
+  check_aero(params);
+  require(all_finite(qpos, m->nq) && all_finite(qvel, m->nv) && std::isfinite(pose.bend) &&
+              std::isfinite(pose.twist) && std::isfinite(pose.spread),
+          "aero_wrench: qpos, qvel and the tail pose must be finite numbers");
+  ErrorGuard guard;
   std::unique_ptr<mjData, DataDeleter> data(mj_makeData(m));
   if (!data) throw MujocoError("mj_makeData failed");
   mjData* d = data.get();
@@ -530,7 +671,10 @@ std::vector<Result> run_batch(const std::vector<Job>& jobs, const EpisodeSetting
         results[i].error = e.what();
         results[i].end_reason = EndReason::kBlowup;
         results[i].group = Group::kBlowup;
-        results[i].path_fitness = settings.penalty_blowup;
+        // Q, or the worst finite value where Q itself is not a number
+        results[i].path_fitness = std::isfinite(settings.penalty_blowup)
+                                      ? settings.penalty_blowup
+                                      : std::numeric_limits<double>::max();
       }
     }
   };

@@ -56,8 +56,11 @@ struct CreatureSpec {
   double mass = 0.0;                     // kg
 };
 
-// The creature of `spec` on `model` (throws std::invalid_argument when the
-// arrays do not fit together).
+// The creature of `spec` on `model`. Throws std::invalid_argument when the
+// arrays do not fit together, an index is not one of the model's (bodies,
+// qpos and dof addresses; the model's first joint must be the fuselage's free
+// joint), a number is not finite or of its sign, or the cycle is shorter than
+// a physics substep.
 Creature make_creature(const mjModel* model, const CreatureSpec& spec);
 
 // kPathEnd: a stage-2 flight passed its path's last point (end_at_path_end).
@@ -65,7 +68,10 @@ Creature make_creature(const mjModel* model, const CreatureSpec& spec);
 enum class EndReason { kTimeout = 0, kGround = 1, kBlowup = 2, kCulled = 3, kPathEnd = 4 };
 
 // No defaults here: Table 1 and the rest live in config.py, and Python
-// (episode_settings) sets every field; NaN, 0 or false until then.
+// (episode_settings) sets every field; NaN, 0 or false until then. A flight
+// refuses (an error result naming the field) a field it uses that is not a
+// finite number (blowup_speed may be +inf, cull_threshold -inf), ranges out of
+// order, or a cycle_min shorter than a physics substep.
 struct EpisodeSettings {
   static constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
   double control_dt = kUnset;  // control and fitness step, s (the paper's step)
@@ -140,6 +146,8 @@ struct Result {
                                      // within reach_distance)
 };
 
+// A NaN network output, or a servo control or aerodynamic force that is not
+// finite, ends the flight as a blow-up before it reaches MuJoCo.
 Result run_episode(const Job& job, const EpisodeSettings& settings);
 // As above; when `inputs` is given, appends every substep's ctrl and
 // xfrc_applied (nu + 6 nbody values) to it.
