@@ -22,6 +22,10 @@ from .genome import Genome, GenomeError
 
 FORMAT = "patagia.brain"
 VERSION = 1
+# The largest |weight| a brain file may hold (docs/model.md, "Ranges of what is
+# loaded"): no trained brain comes near it (the examples' largest is 41), and
+# within it no weighted sum of the network comes near overflow.
+MAX_WEIGHT = 1e6
 
 
 class BrainError(InputError):
@@ -119,6 +123,12 @@ class Brain:
         w = np.array(weights, dtype=np.float64)
         if not np.all(np.isfinite(w)):
             raise BrainError("brain.weights: every weight must be finite")
+        too_big = np.flatnonzero(np.abs(w) > MAX_WEIGHT)
+        if too_big.size:
+            i = int(too_big[0])
+            raise BrainError(f"brain.weights[{i}] = {w[i]:g}: a weight must be within "
+                             f"±{MAX_WEIGHT:g} (trained brains stay within tens; beyond it "
+                             "the network's sums head for overflow)")
         layout = Layout(n_dofs=genome.n_dofs, n_hidden=n_hidden)
         layout.split(w)
         return cls(genome=genome, layout=layout, weights=w)

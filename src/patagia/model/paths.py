@@ -29,6 +29,12 @@ if TYPE_CHECKING:
 
 FORMAT = "patagia.path"
 VERSION = 1
+# How far a path may reach (docs/model.md, "Ranges of what is loaded"): every
+# coordinate and every leg within MAX_EXTENT m, the whole path within
+# MAX_LENGTH m. A flight covers a few km (2.5 km for the built-in paths); these
+# bounds are far beyond any, and keep every distance the core computes finite.
+MAX_EXTENT = 1e6
+MAX_LENGTH = 1e7
 
 
 class PathError(InputError):
@@ -71,10 +77,21 @@ def check_waypoints(w: np.ndarray, name: str) -> None:
         raise PathError(f"path {name}: needs at least 2 waypoints, got {len(w)}")
     if not np.all(np.isfinite(w)):
         raise PathError(f"path {name}: every coordinate must be a finite number")
+    far = np.flatnonzero(np.any(np.abs(w) > MAX_EXTENT, axis=1))
+    if far.size:
+        i = int(far[0])
+        raise PathError(f"path {name}: waypoint {i} {w[i].tolist()} is beyond ±{MAX_EXTENT:g} m "
+                        "(a path reaches at most 1,000 km from its start)")
     seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
     if np.any(seg < 1e-6):
         i = int(np.argmax(seg < 1e-6))
         raise PathError(f"path {name}: waypoints {i} and {i + 1} coincide")
+    if np.any(seg > MAX_EXTENT):
+        i = int(np.argmax(seg > MAX_EXTENT))
+        raise PathError(f"path {name}: waypoints {i} and {i + 1} are {seg[i]:.4g} m apart, "
+                        f"more than {MAX_EXTENT:g} m")
+    if seg.sum() > MAX_LENGTH:
+        raise PathError(f"path {name}: {seg.sum():.4g} m long, more than {MAX_LENGTH:g} m")
 
 
 def load_path(path: str | Path) -> FlightPath:
