@@ -63,8 +63,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     metrics = result.metrics()
     if brain is not None:
         metrics.update(result.path_metrics())
-    if args.json:
-        print(json.dumps(metrics))
+    if args.json:  # the metrics are finite or None: valid JSON, never NaN
+        print(json.dumps(metrics, allow_nan=False))
     else:
         for k, v in metrics.items():
             if isinstance(v, float):

@@ -66,18 +66,25 @@ class Result(_core.Result):
         self.__dict__["recording"] = value
 
     def metrics(self) -> dict[str, Any]:
+        """The flight's metrics as reported (`simulate --json`): a number that
+        is not finite (an overflow of absurd settings; the core's checks keep
+        every ordinary flight's finite, a blow-up's included) is None, so the
+        report is valid JSON (null), never NaN or Infinity."""
         return {
-            "fitness": self.fitness, "time_aloft": self.time_aloft,
-            "end_reason": self.end_reason, "distance_forward": self.distance_forward,
-            "mean_speed": self.mean_speed, "mean_sink_rate": self.mean_sink_rate,
-            "mean_power_per_kg": self.mean_power_per_kg,
-            "final_position": list(self.final_position), "steps": self.steps,
+            "fitness": _reported(self.fitness), "time_aloft": _reported(self.time_aloft),
+            "end_reason": self.end_reason, "distance_forward": _reported(self.distance_forward),
+            "mean_speed": _reported(self.mean_speed),
+            "mean_sink_rate": _reported(self.mean_sink_rate),
+            "mean_power_per_kg": _reported(self.mean_power_per_kg),
+            "final_position": [_reported(x) for x in self.final_position], "steps": self.steps,
         }
 
     def path_metrics(self) -> dict[str, Any]:
-        return {"path_fitness": self.path_fitness, "group": self.group,
-                "mean_path_distance": self.mean_path_distance,
-                "max_path_distance": self.max_path_distance, "completion": self.completion,
+        """The stage-2 metrics as reported, by the rule of `metrics`."""
+        return {"path_fitness": _reported(self.path_fitness), "group": self.group,
+                "mean_path_distance": _reported(self.mean_path_distance),
+                "max_path_distance": _reported(self.max_path_distance),
+                "completion": _reported(self.completion),
                 "heading_failure": self.heading_failure}
 
     def to_dict(self) -> dict[str, Any]:
@@ -94,6 +101,11 @@ class Result(_core.Result):
     def __repr__(self) -> str:
         shown = ", ".join(f"{k}={getattr(self, k)!r}" for k in FIELDS if k != "recording")
         return f"Result({shown})"
+
+
+def _reported(value: float) -> float | None:
+    """A metric as reported: itself when finite, None (JSON null) otherwise."""
+    return value if math.isfinite(value) else None
 
 
 def _from_dict(data: dict[str, Any]) -> Result:
