@@ -90,8 +90,7 @@ void check_aero(const AeroParams& p) {
 }
 
 // Every index of the spec is one of the model's, every number finite and of
-// its sign, the cycle no shorter than a physics substep (the loop starts at
-// most one cycle per substep then).
+// its sign.
 void check_spec(const mjModel* m, const CreatureSpec& spec) {
   require(m != nullptr, "creature: no model");
   auto body = [m](int b) { return b >= 1 && b < m->nbody; };
@@ -127,8 +126,7 @@ void check_spec(const mjModel* m, const CreatureSpec& spec) {
   for (double kp : spec.act_kp) require(kp > 0.0, "creature.act_kp must be > 0");
   for (double kv : spec.act_kv) require(kv >= 0.0, "creature.act_kv must be >= 0");
   for (double t : spec.act_tau_max) require(t >= 0.0, "creature.act_tau_max must be >= 0");
-  require(std::isfinite(spec.cycle) && spec.cycle >= m->opt.timestep,
-          "creature.cycle must be a finite number of seconds, at least one physics substep");
+  require_finite(spec.cycle, "creature", "cycle");  // each flight checks it against its substep
   require(std::isfinite(spec.mass) && spec.mass > 0.0, "creature.mass must be a finite number > 0");
 }
 
@@ -247,8 +245,8 @@ class Flight {
     for (const Actuator& a : c_.actuators)
       if (static_cast<int>(a.points.size()) != n_points_ || n_points_ < 1)
         throw std::invalid_argument("every controller needs the same number (>= 1) of points");
-    require(std::isfinite(c_.cycle) && c_.cycle >= dt,
-            "cycle duration must be a finite number, at least one physics substep");
+    // at most one controller cycle starts per substep (a 1e-300 s cycle hung)
+    require(c_.cycle >= dt, "cycle duration must be at least one physics substep");
     if (brain_ && (brain_->layout.n_wing != nu_ ||
                    !brain_->layout.fits(brain_->n_in, brain_->n_out)))
       throw std::invalid_argument("brain layout does not match the creature");

@@ -59,8 +59,8 @@ struct CreatureSpec {
 // The creature of `spec` on `model`. Throws std::invalid_argument when the
 // arrays do not fit together, an index is not one of the model's (bodies,
 // qpos and dof addresses; the model's first joint must be the fuselage's free
-// joint), a number is not finite or of its sign, or the cycle is shorter than
-// a physics substep.
+// joint), or a number is not finite or of its sign. (A cycle shorter than a
+// physics substep makes each flight an error result, as the settings do.)
 Creature make_creature(const mjModel* model, const CreatureSpec& spec);
 
 // kPathEnd: a stage-2 flight passed its path's last point (end_at_path_end).
@@ -71,7 +71,7 @@ enum class EndReason { kTimeout = 0, kGround = 1, kBlowup = 2, kCulled = 3, kPat
 // (episode_settings) sets every field; NaN, 0 or false until then. A flight
 // refuses (an error result naming the field) a field it uses that is not a
 // finite number (blowup_speed may be +inf, cull_threshold -inf), ranges out of
-// order, or a cycle_min shorter than a physics substep.
+// order, or a cycle (the creature's, cycle_min) shorter than a physics substep.
 struct EpisodeSettings {
   static constexpr double kUnset = std::numeric_limits<double>::quiet_NaN();
   double control_dt = kUnset;  // control and fitness step, s (the paper's step)
