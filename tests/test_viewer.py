@@ -210,6 +210,30 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, cfg):
     assert cli.main(["view", str(g), "--port", "70000"]) == 2
 
 
+# -------------------------------------------------------------- binding
+def test_an_address_it_cannot_bind_is_one_line_and_exit_2_at_once(tmp_path, capsys, cfg):
+    """192.0.2.1 (TEST-NET-1) is never an address of this machine: the bind fails
+    (EADDRNOTAVAIL; a bind sends nothing), where viser's own start would try 1000
+    ports and then wait forever."""
+    g = tmp_path / "g.json"
+    g.write_text(random_genome(np.random.default_rng(0), cfg.genome).to_json())
+    t0 = time.monotonic()
+    assert cli.main(["view", str(g), "--host", "192.0.2.1", "--port", "8097"]) == 2
+    assert time.monotonic() - t0 < 20
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("patagia: cannot serve on 192.0.2.1:8097")
+
+
+def test_a_port_in_use_is_left_to_viser_and_an_address_of_this_machine_passes():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        viewer.check_bind("127.0.0.1", taken.getsockname()[1])  # viser takes the next port
+    viewer.check_bind("127.0.0.1", _free_port())
+    with pytest.raises(viewer.ViewerSetupError, match="cannot serve on 192.0.2.1:80"):
+        viewer.check_bind("192.0.2.1", 80)
+
+
 # ---------------------------------------------------------------- the browser
 def _free_port() -> int:
     with socket.socket() as s:

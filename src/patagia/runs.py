@@ -28,6 +28,7 @@ import fcntl
 import hashlib
 import io
 import json
+import math
 import os
 import shutil
 import threading
@@ -172,6 +173,10 @@ class RunDir:
             raise RunDirError(f"{f}: expected format {RUN_FORMAT!r}")
         if meta.get("version") != VERSION:
             raise RunDirError(f"{f}: version {meta.get('version')!r}, expected {VERSION}")
+        if not isinstance(meta.get("stage"), str):
+            raise RunDirError(f"{f}: stage must be a string, got {meta.get('stage')!r}")
+        if not _is_int(meta.get("seed")) or meta["seed"] < 0:
+            raise RunDirError(f"{f}: seed must be an integer >= 0, got {meta.get('seed')!r}")
         return meta
 
     # ------------------------------------------------------------ checkpoints
@@ -181,6 +186,22 @@ class RunDir:
         doc = {**payload, "sha256": _digest(payload)}
         text = json.dumps(doc, separators=(",", ":"), allow_nan=False) + "\n"
         write_atomic(self.checkpoint_path, text, keep_previous=self.previous_checkpoint_path)
+
+    def has_started(self) -> bool:
+        """Whether the run got past its first generation's start: a checkpoint
+        file (even one that cannot be read) or a finished generation past 0.
+        A folder without (a run killed during generation 0) restarts its first
+        generation on resume: the seed fixes it, so the result is the same."""
+        checkpoints = (self.checkpoint_path, self.previous_checkpoint_path)
+        return any(os.path.lexists(f) for f in checkpoints) or \
+            any(n > 0 for n in generation_numbers(self.path))
+
+    def resume_checkpoint(self, stage: str) -> tuple[dict[str, Any] | None, list[str]]:
+        """`read_checkpoint`, or (None, []) for a run that has not started
+        (`has_started`): resume it from generation 0."""
+        if not self.has_started():
+            return None, []
+        return self.read_checkpoint(stage)
 
     def read_checkpoint(self, stage: str) -> tuple[dict[str, Any], list[str]]:
         """The newest valid checkpoint and warnings about any refused on the way."""
@@ -374,10 +395,14 @@ def load_brain(source: str, cfg: Config) -> Brain:
 def read_history(path: Path) -> dict[str, np.ndarray]:
     """history.csv as numeric columns; missing required columns are an error."""
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8") as f:
             rows = list(csv.DictReader(f))
     except OSError as e:
         raise RunDirError(f"cannot read {path}: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise RunDirError(f"{path} is corrupted (not UTF-8 text)") from None
+    except csv.Error as e:
+        raise RunDirError(f"{path} is not a readable CSV file: {e}") from None
     if not rows:
         raise RunDirError(f"{path} has no generations yet")
     header = list(rows[0].keys())
@@ -396,12 +421,11 @@ def read_history(path: Path) -> dict[str, np.ndarray]:
 
 
 def run_stage(folder: Path) -> str | None:
-    """The stage a run folder's meta.json names (None: no readable meta.json)."""
-    try:
-        stage = json.loads((folder / "meta.json").read_text()).get("stage")
-    except (OSError, ValueError, AttributeError):
+    """The stage a run folder's meta.json names (None: no meta.json, not a run
+    folder); RunDirError when its meta.json is not valid (`RunDir.meta`)."""
+    if not os.path.lexists(folder / "meta.json"):
         return None
-    return stage if isinstance(stage, str) else None
+    return RunDir(folder).meta()["stage"]
 
 
 def read_train_meta(folder: Path) -> dict[str, Any]:
@@ -417,9 +441,50 @@ def read_train_meta(folder: Path) -> dict[str, Any]:
         raise RunDirError(f"{path} is unreadable: {e}") from None
     if not isinstance(meta, dict) or not {"genome", "paths", "seed"} <= meta.keys():
         raise RunDirError(f"{path}: expected an object with genome, paths and seed")
-    if not isinstance(meta["seed"], int) or not isinstance(meta["paths"], str):
-        raise RunDirError(f"{path}: seed must be an integer and paths a string")
+    if not _is_int(meta["seed"]) or meta["seed"] < 0 or not isinstance(meta["paths"], str):
+        raise RunDirError(f"{path}: seed must be an integer >= 0 and paths a string")
+    if not isinstance(meta["genome"], dict):
+        raise RunDirError(f"{path}: genome must be an object (a genome)")
+    if "optimizer" in meta and not isinstance(meta["optimizer"], str):
+        raise RunDirError(f"{path}: optimizer must be a string")
+    if "path" in meta:
+        p = meta["path"]
+        if not isinstance(p, dict) or not isinstance(p.get("name"), str) or \
+                not isinstance(p.get("waypoints"), list):
+            raise RunDirError(f"{path}: path must be an object with a name and waypoints")
+        if not all(isinstance(q, list) and len(q) == 3 and all(_is_number(c) for c in q)
+                   for q in p["waypoints"]):
+            raise RunDirError(f"{path}: the path's waypoints must be a list of [x, y, z]")
+        try:
+            FlightPath(p["name"], np.array(p["waypoints"], dtype=np.float64).reshape(-1, 3))
+        except PathError as e:
+            raise RunDirError(f"{path}: {e}") from None
+    if "init" in meta and not (isinstance(meta["init"], list) and all(
+            _is_number(x) and math.isfinite(x) for x in meta["init"])):
+        raise RunDirError(f"{path}: init must be a list of finite numbers (the start "
+                          "brain's weights)")
     return meta
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def check_rng_state(state: Any, where: Path) -> dict[str, Any]:
+    """A checkpoint's numpy bit-generator state, checked by setting it on a
+    fresh generator of its kind; RunDirError if numpy refuses it."""
+    try:
+        if not isinstance(state, dict):
+            raise TypeError("not an object")
+        np.random.default_rng().bit_generator.state = state
+    except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as e:
+        raise RunDirError(f"checkpoint in {where}: the random generator's state is not "
+                          f"usable ({e})") from None
+    return state
 
 
 def trained_path(folder: Path, cfg: Config) -> FlightPath:

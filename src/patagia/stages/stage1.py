@@ -23,7 +23,7 @@ import numpy as np
 from ..model import operators
 from ..model.config import Config, ConfigError
 from ..model.genome import Genome, GenomeError, random_genome
-from ..runs import RunDir, RunDirError, write_atomic
+from ..runs import RunDir, RunDirError, check_rng_state, write_atomic
 from ..search.ga import Breeding, Variation, n_elites, next_generation
 from ..sim.evaluate import Evaluator, Flight, LocalEvaluator
 from .progress import Progress
@@ -192,16 +192,42 @@ def _restore(doc: dict[str, Any], cfg: Config, path: Path) -> tuple[Generation, 
     try:
         population = [Genome.from_dict(g, cfg.genome) for g in doc["population"]]
         records = [dict(r) for r in doc["records"]]
-        number = int(doc["generation"])
-        rng_state = dict(doc["rng"])
+        number = doc["generation"]
+        rng_state = check_rng_state(doc["rng"], path)
         history = [dict(h) for h in doc["history"]]
-        evaluations = int(doc.get("evaluations", 0))
+        evaluations = doc.get("evaluations", 0)
     except (KeyError, TypeError, ValueError, GenomeError) as e:
         raise RunDirError(f"checkpoint in {path} does not match this config: {e}") from None
-    if len(records) != len(population) or len(history) != number + 1:
+    if not (_is_count(number) and _is_count(evaluations)):
+        raise RunDirError(f"checkpoint in {path}: generation and evaluations must be "
+                          "integers >= 0")
+    if not population or len(records) != len(population) or len(history) != number + 1:
         raise RunDirError(f"checkpoint in {path} is inconsistent (population, records and "
                           "history lengths disagree)")
+    for r in records:
+        _check_record(r, path)
+    if doc.get("fitness", [r["fitness"] for r in records]) != [r["fitness"] for r in records]:
+        raise RunDirError(f"checkpoint in {path} is inconsistent (fitness and records "
+                          "disagree)")
+    for h in history:
+        if not set(HISTORY_COLUMNS) <= h.keys():
+            raise RunDirError(f"checkpoint in {path}: a history row lacks one of "
+                              f"{', '.join(HISTORY_COLUMNS)}")
     return Generation(number, population, records), rng_state, history, evaluations
+
+
+def _is_count(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _check_record(r: dict[str, Any], path: Path) -> None:
+    """One individual's checkpoint record (`score`): its numbers finite, end_reason a string."""
+    for k in ("fitness", "eq11", *METRICS):
+        v = r.get(k)
+        ok = isinstance(v, str) if k == "end_reason" else \
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        if not ok:
+            raise RunDirError(f"checkpoint in {path}: a record's {k} is {v!r}")
 
 
 # -------------------------------------------------------------------- driver
@@ -281,16 +307,20 @@ def evolve(cfg: Config, out: str | Path, seed: int = 0, workers: int = 1,
     evaluations = 0
     if resume:
         run = RunDir.open(out, STAGE, lock=True)  # the folder is ours until run.unlock()
-        doc, warnings = run.read_checkpoint(STAGE)
+        doc, warnings = run.resume_checkpoint(STAGE)
         for w in warnings:
             print(f"patagia: warning: {w}; resuming from generation {doc['generation']} "
                   "(checkpoint.prev.json)", file=sys.stderr)
-        state, rng_state, history, evaluations = _restore(doc, cfg, out)
-        rng.bit_generator.state = rng_state
-        if state.number >= total:
+        if doc is None:  # killed during generation 0: start it again, as it started
+            init = seed_population(out / "init.json", cfg) if (out / "init.json").exists() \
+                else []
+        else:
+            state, rng_state, history, evaluations = _restore(doc, cfg, out)
+            rng.bit_generator.state = rng_state
+        if state is not None and state.number >= total:
             raise ConfigError(f"ga.generations = {total}: the run in {out} already has "
                               f"{state.number + 1} generations")
-        if state.number < total - 1:  # continuing: the old result no longer stands
+        if state is None or state.number < total - 1:  # the old result no longer stands
             (out / "best.json").unlink(missing_ok=True)
             (out / "best.xml").unlink(missing_ok=True)
     else:

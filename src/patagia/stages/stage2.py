@@ -15,6 +15,7 @@ continues a killed run exactly."""
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,7 @@ from ..model.brain import Brain, BrainError, Layout
 from ..model.config import Config, Stage2Config
 from ..model.genome import Genome
 from ..model.paths import FlightPath, generation_paths, resolve
-from ..runs import RunDir, RunDirError, read_train_meta, write_atomic
+from ..runs import RunDir, RunDirError, check_rng_state, read_train_meta, write_atomic
 from ..search.cmaes import CMAES
 from ..search.ga import Breeding
 from ..search.optimizer import Optimizer, best_index
@@ -109,7 +110,8 @@ def _new_run(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int,
 
 def _resumed_run(out: str) -> _Run:
     folder = RunDir.open(out, STAGE, lock=True)  # ours until unlock()
-    checkpoint, warnings = folder.read_checkpoint(STAGE)
+    # None: killed during generation 0, which starts again as it started (the seed fixes it)
+    checkpoint, warnings = folder.resume_checkpoint(STAGE)
     for w in warnings:
         print(f"patagia: warning: {w}; using the previous checkpoint")
     cfg = _run_config(folder.path / "config.toml")
@@ -228,11 +230,27 @@ def _restore(checkpoint: dict[str, Any], opt: Optimizer, folder: Path
              ) -> tuple[int, float, list[dict[str, Any]]]:
     """(generation, check time, history) of a checkpoint, and `opt` set to its state."""
     try:
-        opt.restore(_optimizer_state(checkpoint))
-        return (int(checkpoint["generation"]), float(checkpoint["check_time"]),
-                [dict(h) for h in checkpoint["history"]])
-    except (KeyError, TypeError, ValueError) as e:
+        state = _optimizer_state(checkpoint)
+        if not isinstance(state, dict):
+            raise TypeError("the optimizer's state is not an object")
+        if "rng" in state:
+            check_rng_state(state["rng"], folder)
+        opt.restore(state)
+        generation, check_time = checkpoint["generation"], checkpoint["check_time"]
+        history = [dict(h) for h in checkpoint["history"]]
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError, AssertionError) as e:
         raise RunDirError(f"checkpoint in {folder} does not match this run: {e}") from None
+    if not (isinstance(generation, int) and not isinstance(generation, bool)
+            and generation >= 0 and len(history) == generation):
+        raise RunDirError(f"checkpoint in {folder} is inconsistent (generation and history "
+                          "disagree)")
+    if not (isinstance(check_time, int | float) and not isinstance(check_time, bool)
+            and math.isfinite(check_time) and check_time >= 0):
+        raise RunDirError(f"checkpoint in {folder}: check_time {check_time!r} is not a time")
+    if not all(set(HISTORY_COLUMNS) <= h.keys() for h in history):
+        raise RunDirError(f"checkpoint in {folder}: a history row lacks one of "
+                          f"{', '.join(HISTORY_COLUMNS)}")
+    return generation, float(check_time), history
 
 
 def _summary(row: dict[str, Any]) -> str:

@@ -9,8 +9,10 @@ viser is imported only inside `serve` (an optional dependency)."""
 
 from __future__ import annotations
 
+import errno
 import math
 import signal
+import socket
 import sys
 import threading
 import time
@@ -514,6 +516,7 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
             threading.Thread(target=_end_process_after, args=(STOP_GRACE, stopped),
                              daemon=True, name="patagia-stop-watchdog").start()
 
+    check_bind(host, port)  # viser would try 1000 ports and then wait forever
     previous = {sig: signal.signal(sig, request_stop)
                 for sig in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
@@ -547,6 +550,29 @@ def serve(genome: Genome, cfg: Config, steps: int, host: str, port: int,
         _restore(previous)
     announce("patagia view: stopped")
     stopped.set()
+
+
+def check_bind(host: str, port: int) -> None:
+    """Refuse (ViewerSetupError) an address the viewer cannot serve on: bind a
+    plain socket to each of (host, port)'s addresses and give it back (a bind
+    sends nothing). A port in use is left to viser, which serves on the next
+    free one; any other failure (an address not of this machine, no right to
+    the port, a host that does not resolve) would make viser's start try 1000
+    ports and then hang, waiting for a server that never comes."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM,
+                                   flags=socket.AI_PASSIVE)
+    except (OSError, UnicodeError) as e:
+        raise ViewerSetupError(f"cannot serve on {host}:{port}: {e}") from None
+    for family, kind, proto, _, address in infos:
+        with socket.socket(family, kind, proto) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's server
+            try:
+                s.bind(address)
+            except OSError as e:
+                if e.errno != errno.EADDRINUSE:
+                    raise ViewerSetupError(f"cannot serve on {host}:{port}: "
+                                           f"{e.strerror or e}") from None
 
 
 def _end_process_after(seconds: float, stopped: threading.Event) -> None:
