@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support.fuzzing import FLAG_CASES, check, damaged_run, tiny_runs, workspace
 
 from patagia.model.brain import Brain, BrainError, Layout
 from patagia.model.config import Config, ConfigError
@@ -368,3 +369,60 @@ def test_cli_resume_of_a_damaged_run_folder_exits_2_with_one_line(
     command = "evolve" if stage == "stage1" else "train"
     _one_line_exit_2(_patagia(command, "--out", "run", "--resume", "--quiet", *more,
                               cwd=tmp_path))
+
+
+# ------------------------------------------- the CLI's numeric flags, in process
+# (tests/support/fuzzing.py; experiments/fuzz_long.py runs the same cases for long)
+CLI = settings(max_examples=15, deadline=None, derandomize=True,
+               suppress_health_check=[HealthCheck.too_slow,
+                                      HealthCheck.function_scoped_fixture])
+# flags whose out-of-range values are refused only once the CLI's range checks land
+# (branch doora): today these raise out of main (xfail, not strict: they pass once it lands)
+NEEDS_RANGE_CHECKS = {
+    "simulate --seconds": "--seconds 1e400/inf/nan: OverflowError until --seconds is checked",
+    "genome random --seed": "--seed -1: numpy's ValueError until --seed is checked",
+    "evolve --seed": "--seed -1: numpy's ValueError until --seed is checked",
+    "train --seed": "--seed -1: numpy's ValueError until --seed is checked",
+    "view --seconds": "--seconds 1e400/inf: OverflowError until --seconds is checked",
+    "render --fps": "--fps 1e-271: PIL's OverflowError until --fps is checked",
+}
+
+
+@pytest.fixture(scope="module")
+def flag_work(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return workspace(tmp_path_factory.mktemp("flags"))
+
+
+def _flag_params(slow: bool) -> list:
+    return [pytest.param(c, id=c.name, marks=[pytest.mark.xfail(
+                strict=False, reason=NEEDS_RANGE_CHECKS[c.name])]
+                if c.name in NEEDS_RANGE_CHECKS else [])
+            for c in FLAG_CASES if c.slow == slow]
+
+
+@pytest.mark.parametrize("case", _flag_params(slow=False))
+@CLI
+@given(data=st.data())
+def test_cli_numeric_flag_exits_0_or_2_with_at_most_one_line(flag_work: Path, case,
+                                                             data: st.DataObject) -> None:
+    check(case.argv(flag_work, data.draw(case.values, label=case.name)))
+
+
+@pytest.mark.parametrize("case", _flag_params(slow=True))
+@settings(CLI, max_examples=3)
+@given(data=st.data())
+def test_cli_render_flag_exits_0_or_2_with_at_most_one_line(flag_work: Path, case,
+                                                            data: st.DataObject) -> None:
+    check(case.argv(flag_work, data.draw(case.values, label=case.name)))
+
+
+@pytest.fixture(scope="module")
+def small_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return tiny_runs(tmp_path_factory.mktemp("small_runs"))
+
+
+@settings(CLI, max_examples=40)
+@given(data=st.data())
+def test_cli_damaged_run_folder_file_exits_0_or_2_with_at_most_one_line(
+        small_runs: dict[str, Path], tmp_path: Path, data: st.DataObject) -> None:
+    check(data.draw(damaged_run(small_runs, tmp_path / "damaged"), label="command"))
