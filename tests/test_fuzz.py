@@ -376,28 +376,13 @@ def test_cli_resume_of_a_damaged_run_folder_exits_2_with_one_line(
 CLI = settings(max_examples=15, deadline=None, derandomize=True,
                suppress_health_check=[HealthCheck.too_slow,
                                       HealthCheck.function_scoped_fixture])
-# flags whose out-of-range values are refused only once the CLI's range checks land
-# (branch doora): today these raise out of main (xfail, not strict: they pass once it lands)
-NEEDS_RANGE_CHECKS = {
-    "simulate --seconds": "--seconds 1e400/inf/nan: OverflowError until --seconds is checked",
-    "genome random --seed": "--seed -1: numpy's ValueError until --seed is checked",
-    "evolve --seed": "--seed -1: numpy's ValueError until --seed is checked",
-    "train --seed": "--seed -1: numpy's ValueError until --seed is checked",
-    "view --seconds": "--seconds 1e400/inf: OverflowError until --seconds is checked",
-    "render --fps": "--fps 1e-271: PIL's OverflowError until --fps is checked",
-}
-
-
 @pytest.fixture(scope="module")
 def flag_work(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return workspace(tmp_path_factory.mktemp("flags"))
 
 
 def _flag_params(slow: bool) -> list:
-    return [pytest.param(c, id=c.name, marks=[pytest.mark.xfail(
-                strict=False, reason=NEEDS_RANGE_CHECKS[c.name])]
-                if c.name in NEEDS_RANGE_CHECKS else [])
-            for c in FLAG_CASES if c.slow == slow]
+    return [pytest.param(c, id=c.name) for c in FLAG_CASES if c.slow == slow]
 
 
 @pytest.mark.parametrize("case", _flag_params(slow=False))
