@@ -323,7 +323,8 @@ def test_a_resumed_run_whose_meta_seed_is_no_integer_is_one_line(capsys, work: P
     meta["seed"] = "x"
     (work / "run" / "meta.json").write_text(json.dumps(meta))
     capsys.readouterr()
-    refused(capsys, "evolve", "--out", "run", "--resume", "--quiet", needle="seed must be an integer")
+    refused(capsys, "evolve", "--out", "run", "--resume", "--quiet",
+            needle="seed must be an integer")
 
 
 def test_an_os_error_without_a_file_is_one_line(capsys, work: Path, monkeypatch):

@@ -225,3 +225,18 @@ def test_a_second_process_on_a_running_folder_is_refused_naming_the_holder(tmp_p
     assert resumed.returncode == 0, resumed.stderr
     assert _rows(out) == done + 1 and (out / "best.json").exists()
     assert not (out / LOCK_FILE).exists()  # the resumed run took the stale one over, gave it back
+
+
+def test_overwrite_removes_a_linked_generations_folder_not_what_it_points_to(tmp_path):
+    """--overwrite when generations/ is a symlink: the link goes, the folder it
+    points to (outside the run) keeps every file."""
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "precious.txt").write_text("keep")
+    run = tmp_path / "run"
+    RunDir.create(run, "stage1", 0)
+    (run / "generations").rmdir()
+    (run / "generations").symlink_to(outside)
+    RunDir.create(run, "stage1", 0, overwrite=True)
+    assert (outside / "precious.txt").read_text() == "keep"
+    assert (run / "generations").is_dir() and not (run / "generations").is_symlink()

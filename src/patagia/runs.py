@@ -116,8 +116,11 @@ class RunDir:
                 (p / name).unlink(missing_ok=True)
                 (p / f"{name}{TMP}").unlink(missing_ok=True)
             for name in RUN_DIRS:
-                if (p / name).is_dir():
-                    shutil.rmtree(p / name)
+                d = p / name
+                if d.is_symlink() or (d.exists() and not d.is_dir()):
+                    d.unlink()  # a link in the run's place: remove the link, never its target
+                elif d.is_dir():
+                    shutil.rmtree(d)
         (p / "generations").mkdir(exist_ok=True)
         write_atomic(p / "meta.json", json.dumps(
             {"format": RUN_FORMAT, "version": VERSION, "stage": stage, "seed": seed},
