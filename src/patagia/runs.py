@@ -11,6 +11,8 @@ Layout (JSON and CSV only, never pickle):
   best.json, best.xml        the best genome (stage 2: brain) and the creature's
                              MJCF, when the run is done
   init.json                  stage 1 started from these genomes (`evolve --init`)
+  trim.json                  stage 1: the best creature's trim (model/trim.py), measured
+                             when the run is done; stage 2 reads it
   train.json                 stage 2: the creature, the paths, the seed (and the
                              path's waypoints, the start brain)
   plots/                     `patagia plot RUN`'s figures (made from the run, so
@@ -45,6 +47,7 @@ from .model.brain import Brain, BrainError
 from .model.config import Config
 from .model.genome import Genome, GenomeError
 from .model.paths import FlightPath, PathError, generation_paths, resolve
+from .model.trim import Trim, TrimError
 
 RUN_FORMAT = "patagia.run"
 CHECKPOINT_FORMAT = "patagia.checkpoint"
@@ -52,7 +55,8 @@ VERSION = 1
 
 # files and folders a run writes (the layout above); --overwrite removes only these
 RUN_FILES = ("meta.json", "config.toml", "history.csv", "checkpoint.json",
-             "checkpoint.prev.json", "best.json", "best.xml", "init.json", "train.json")
+             "checkpoint.prev.json", "best.json", "best.xml", "init.json", "train.json",
+             "trim.json")
 RUN_DIRS = ("generations", "plots")
 LOCK_FILE = ".lock"
 # a finished generation's file (gen_NNNN.json, more digits past 9999)
@@ -360,6 +364,26 @@ def trained_config_path(brain: str) -> Path | None:
     return own if own.is_file() and (folder / "train.json").is_file() else None
 
 
+def write_trim(folder: Path, trim: Trim) -> None:
+    """trim.json of a stage-1 run folder."""
+    write_atomic(folder / "trim.json", json.dumps(trim.to_dict(), indent=1) + "\n")
+
+
+def read_trim(folder: Path) -> Trim | None:
+    """The trim a stage-1 run folder recorded (None: no trim.json, a run made
+    before trims were recorded or one still running); RunDirError when it is
+    not a trim."""
+    path = folder / "trim.json"
+    if not path.is_file():
+        return None
+    try:
+        return Trim.from_dict(parse_json(path.read_text(), str(path), RunDirError), str(path))
+    except TrimError as e:
+        raise RunDirError(str(e)) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise RunDirError(f"{path} is unreadable: {e}") from None
+
+
 def generation_numbers(folder: Path) -> list[int]:
     """The finished generations of a run folder, in order (those with a file in generations/)."""
     return sorted(int(f.stem.split("_")[1]) for f in (folder / "generations").glob(GENERATION_GLOB))
@@ -398,6 +422,15 @@ def load_brain(source: str, cfg: Config) -> Brain:
     if not p.exists():
         raise BrainError(f"no such brain file or run folder: {source}")
     return Brain.load(p, cfg.genome)
+
+
+def brain_config(source: str, cfg: Config) -> Config | None:
+    """The config a brain file (or a stage-2 run folder's best) carries: the
+    one it was trained with (None: a brain without one)."""
+    brain = load_brain(source, cfg)
+    if brain.config is None:
+        return None
+    return Config.from_dict(brain.config, where=f"{source}: config")
 
 
 def read_history(path: Path) -> dict[str, np.ndarray]:

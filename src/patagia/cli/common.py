@@ -10,14 +10,21 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..errors import UsageError
-from ..model.config import Config
+from ..model.config import PRESET_NAMES, Config, preset
 from ..model.paths import resolve
-from ..runs import load_brain, load_creature_genome, run_stage, trained_config_path
-from .keys import refuse_unused
+from ..runs import (
+    brain_config,
+    load_brain,
+    load_creature_genome,
+    run_stage,
+    trained_config_path,
+)
+from .keys import command_of, refuse_unused
 
 
 def command_config(args: argparse.Namespace, source: str | None = None) -> Config:
-    """--config (or the defaults) with --set on top; for a run folder `source`
+    """The command's preset (`--preset`, default `patagia`: model/config.py
+    PRESETS), then --config, then --set on top; for a run folder `source`
     without --config, the run's own config.toml, so it flies as it evolved.
     A --brain from a stage-2 run (its folder or a file in it) brings that run's
     config.toml instead: the network's inputs (stage2.gyro, the input scales),
@@ -28,14 +35,44 @@ def command_config(args: argparse.Namespace, source: str | None = None) -> Confi
     refuse_unused(args, brain=bool(brain) or (
         source is not None and run_stage(Path(source)) == "stage2"))
     own = trained_config_path(brain) if brain else None
+    carried = brain_config(brain, Config()) if brain and own is None else None
     if own is None and source:
         own = Path(source) / "config.toml"
-    if own is not None and own.is_file() and not getattr(args, "config", None):
+    base = preset(getattr(args, "preset", None) or "patagia", command_of(args))
+    if getattr(args, "config", None):
+        cfg = Config.load(args.config, base)
+    elif carried is not None:
+        cfg = carried
+    elif own is not None and own.is_file():
         cfg = Config.load(own)
     else:
-        cfg = Config.load(args.config) if getattr(args, "config", None) else Config()
+        cfg = base
     cfg.apply_overrides(getattr(args, "set", None) or [])
     return cfg
+
+
+def add_preset(p: argparse.ArgumentParser, what: str) -> None:
+    """--preset: the settings a command starts from (model/config.py PRESETS)."""
+    p.add_argument("--preset", choices=PRESET_NAMES, default=None,
+                   help=f"patagia (default): {what}; paper: the paper's Table 1 alone")
+
+
+def given_keys(args: argparse.Namespace) -> set[str]:
+    """The config keys this command line gives itself: its --set items' and every
+    key of its --config file (what a setting derived from the creature leaves)."""
+    keys = {item.partition("=")[0].strip() for item in getattr(args, "set", None) or []}
+    if getattr(args, "config", None):
+        keys |= _read_config_keys(args.config)
+    return keys
+
+
+def _read_config_keys(path: str) -> set[str]:
+    from ..files import read_toml
+    from ..model.config import ConfigError
+
+    doc = read_toml(Path(path), "config", ConfigError)
+    return {f"{sec}.{k}" for sec, table in doc.items() if isinstance(table, dict)
+            for k in table}
 
 
 def examples(*lines: str) -> dict[str, object]:

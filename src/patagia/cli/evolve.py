@@ -9,7 +9,7 @@ from ..errors import UsageError
 from ..model.config import Config
 from ..runs import RunDir, RunDirError
 from ..stages.stage1 import RESUMABLE_KEYS, STAGE, evolve, seed_population
-from .common import SEED, WORKERS, check_run_folder, command_config, examples
+from .common import SEED, WORKERS, add_preset, check_run_folder, command_config, examples
 from .keys import refuse_unused
 
 
@@ -24,6 +24,9 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             if args.init:
                 raise UsageError("--init cannot be used with --resume: the run already "
                                  "has its generations")
+            if args.preset:
+                raise UsageError("--preset cannot be used with --resume: the run folder's "
+                                 "config.toml is used")
             run = RunDir.open(out, STAGE)
             meta = run.meta()
             seed = meta.get("seed", 0)
@@ -81,6 +84,8 @@ def register_cli(subparsers, common) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
                    "('auto': the one started here; --workers threads per task)")
+    add_preset(p, "eq. 11 with the energy-holding term, 30 s flights started with a roll, "
+               "100 x 70")
     common(p, "ga.population=60")
     p.set_defaults(func=cmd_evolve)
 

@@ -9,27 +9,44 @@ from ..errors import UsageError
 from ..model.config import Config
 from ..model.paths import PathError, parse_paths_spec
 from ..runs import load_brain, load_creature_genome
-from ..stages.stage2 import train
-from .common import SEED, WORKERS, check_run_folder, command_config, examples, paths_spec
+from ..stages.stage2 import creature_trim, train, trim_settings
+from .common import (
+    SEED,
+    WORKERS,
+    add_preset,
+    check_run_folder,
+    command_config,
+    examples,
+    given_keys,
+    paths_spec,
+)
+
+STARTS = ("zero", "structured")  # --init's named starts (else a brain file or run folder)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     cfg = command_config(args)
+    given = given_keys(args)
     if args.optimizer:
         cfg.set("stage2.optimizer", args.optimizer)
+        given.add("stage2.optimizer")
+    if args.init in STARTS:
+        _named_start(cfg, args.init, given)
     check_run_folder("--out", args.out)
     if args.resume and (args.config or args.init):
         raise UsageError("--resume continues with the run's saved config.toml: drop "
                           "--config/--init")
     saved = Path(args.out) / "config.toml"
+    if args.resume and args.preset:
+        raise UsageError("--resume continues with the run's saved config.toml: drop --preset")
     if args.resume and saved.is_file():  # repeating the run's own settings is fine
-        given = {item: f"--set {item!r}" for item in args.set or []}
+        items = {item: f"--set {item!r}" for item in args.set or []}
         if args.optimizer:
-            given[f"stage2.optimizer={args.optimizer}"] = f"--optimizer {args.optimizer}"
-        changed = Config.load(saved).changes(list(given))
+            items[f"stage2.optimizer={args.optimizer}"] = f"--optimizer {args.optimizer}"
+        changed = Config.load(saved).changes(list(items))
         if changed:
             item, key, value = changed[0]
-            raise UsageError(f"{given[item]}: the run has {key} = {value!r}; --resume "
+            raise UsageError(f"{items[item]}: the run has {key} = {value!r}; --resume "
                               "continues with the run's saved config.toml (drop it, or "
                               "start a new run)")
     if args.resume:
@@ -41,7 +58,18 @@ def cmd_train(args: argparse.Namespace) -> int:
             raise PathError("give exactly one of --path NAME_OR_FILE or --paths random:K")
         genome = load_creature_genome(args.creature, cfg)
         spec = parse_paths_spec(args.paths) if args.paths else args.path
-    init = load_brain(args.init, cfg) if args.init else None
+    init = load_brain(args.init, cfg) if args.init and args.init not in STARTS else None
+    notes = {}
+    if cfg.stage2.from_trim and not args.resume:
+        trim, where = creature_trim(args.creature, genome, cfg)
+        derived = trim_settings(cfg, trim, spec, given)
+        for key, value in derived.items():
+            cfg.set(key, value)
+        cfg.validate()
+        if not args.quiet:
+            print(f"patagia: {where}: {trim.summary()}\npatagia: from the trim: "
+                  + ", ".join(f"{k}={v}" for k, v in derived.items()))
+        notes = {"trim": trim.to_dict(), "trim_from": where, "from_trim": derived}
     evaluator = None
     if args.ray:  # fly on the cluster, --workers threads per task
         from ..sim.ray_backend import RayEvaluator
@@ -49,10 +77,22 @@ def cmd_train(args: argparse.Namespace) -> int:
         evaluator = RayEvaluator(args.ray, threads=args.workers)
     summary = train(cfg, genome, spec, args.out, seed=args.seed, workers=args.workers,
                     resume=args.resume, overwrite=args.overwrite, progress=not args.quiet,
-                    evaluator=evaluator, init=init)
+                    evaluator=evaluator, init=init, notes=notes)
     print(f"best path fitness {summary['best_fitness']:.6g} after {summary['generations']} "
           f"generations -> {args.out}/best.json")
     return 0
+
+
+def _named_start(cfg: Config, start: str, given: set[str]) -> None:
+    """--init zero (the paper's start: the zero network, every weight searched by
+    the paper's GA where the command line does not say otherwise) or
+    --init structured."""
+    cfg.set("stage2.init", start)
+    if start == "zero":
+        for key, value in (("stage2.search", "full"), ("stage2.optimizer", "ga")):
+            if key not in given:
+                cfg.set(key, value)
+    cfg.validate()
 
 
 def register_cli(sub, common) -> None:
@@ -67,8 +107,10 @@ def register_cli(sub, common) -> None:
     tr.add_argument("--paths", type=paths_spec,
                     help="random:K — K fresh random paths per generation")
     tr.add_argument("--optimizer", choices=["ga", "cmaes"])
-    tr.add_argument("--init", metavar="BRAIN_OR_RUN", help="start from this brain (same "
-                    "creature and layout) instead of the zero network")
+    tr.add_argument("--init", metavar="START", help="where the search starts: 'structured' "
+                    "(the default: roll, pitch and yaw units), 'zero' (the paper's zero "
+                    "network, searched whole by the paper's GA), or a brain file or stage-2 "
+                    "run folder of the same creature and layout")
     tr.add_argument("--seed", type=SEED, default=0)
     tr.add_argument("--workers", type=WORKERS, default=2)
     tr.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
@@ -78,6 +120,8 @@ def register_cli(sub, common) -> None:
     g.add_argument("--resume", action="store_true")
     g.add_argument("--overwrite", action="store_true")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_preset(tr, "the structured start, a curriculum, the distance objective and "
+               "settings from the creature's trim")
     common(tr, "stage2.population=60")
     tr.set_defaults(func=cmd_train)
 

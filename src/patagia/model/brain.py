@@ -83,16 +83,27 @@ class Layout:
 
 @dataclass
 class Brain:
-    """A trained network for one creature (the genome travels with it)."""
+    """A trained network for one creature (the genome travels with it). A brain
+    that `patagia train` wrote also carries the config it was trained with
+    (`config`: plain data, every section), so that it flies as trained
+    anywhere, and when it came from the structured search its parameters
+    (`law`, model/structured.py), so that a search can go on from them."""
 
     genome: Genome
     layout: Layout
     weights: np.ndarray
+    config: dict | None = None
+    law: np.ndarray | None = None
 
     def to_dict(self) -> dict:
-        return {"format": FORMAT, "version": VERSION, "n_dofs": self.layout.n_dofs,
-                "n_hidden": self.layout.n_hidden, "weights": [float(x) for x in self.weights],
-                "genome": self.genome.to_dict()}
+        out = {"format": FORMAT, "version": VERSION, "n_dofs": self.layout.n_dofs,
+               "n_hidden": self.layout.n_hidden, "weights": [float(x) for x in self.weights],
+               "genome": self.genome.to_dict()}
+        if self.law is not None:
+            out["law"] = [float(x) for x in self.law]
+        if self.config is not None:
+            out["config"] = self.config
+        return out
 
     def save(self, path: str | Path) -> None:
         """Write the brain as JSON, atomically (patagia.files)."""
@@ -130,7 +141,18 @@ class Brain:
                              "the network's sums head for overflow)")
         layout = Layout(n_dofs=genome.n_dofs, n_hidden=n_hidden)
         layout.split(w)
-        return cls(genome=genome, layout=layout, weights=w)
+        config, law = data.get("config"), data.get("law")
+        if config is not None and not isinstance(config, dict):
+            raise BrainError("brain.config: expected a table of config sections")
+        if law is not None:
+            if not isinstance(law, list) or not all(
+                    isinstance(x, int | float) and not isinstance(x, bool) for x in law):
+                raise BrainError("brain.law: expected a list of numbers")
+            law = np.array(law, dtype=np.float64)
+            if not np.all(np.isfinite(law)) or np.any(np.abs(law) > MAX_WEIGHT):
+                raise BrainError(f"brain.law: every parameter must be finite and within "
+                                 f"±{MAX_WEIGHT:g}")
+        return cls(genome=genome, layout=layout, weights=w, config=config, law=law)
 
     @classmethod
     def load(cls, path: str | Path, ranges=None) -> Brain:

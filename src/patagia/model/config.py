@@ -208,6 +208,20 @@ class Stage2Config:
     completion_weight: float = field(default=1000.0, metadata=_rng(0.0, 1e9))  # m
     path_glide_ratio: float = field(default=6.0, metadata=_rng(0.0, 1e3))
     random_difficulty: float = field(default=0.5, metadata=_rng(0.0, 1.0))
+    # the start network: "zero" (the paper's: the stage-1 gait exactly) or
+    # "structured" (roll, pitch and yaw units; model/structured.py)
+    init: str = "zero"
+    # what the optimizer searches: "full" (every weight, the paper's) or
+    # "structured" (the structured law's parameters; the network stays the paper's)
+    search: str = "full"
+    # train first on easier built-in paths, then on the given ones (stages/curriculum.py)
+    curriculum: bool = False
+    # set the start speed, the paths' glide slope, the target's lead time and the
+    # flight length from the creature's trim (model/trim.py), where not given
+    from_trim: bool = False
+    # objective + this x the tail's mean motion a control step (degrees of bend and
+    # twist): the tail pose is set directly, at no cost, so a search may let it chatter
+    tail_motion_weight: float = field(default=0.0, metadata=_rng(0.0, 1e6))
 
 
 @dataclass
@@ -232,8 +246,10 @@ class Config:
         return out
 
     @classmethod
-    def from_dict(cls, data: Any, where: str = "config") -> Config:
-        cfg = cls()
+    def from_dict(cls, data: Any, where: str = "config", base: Config | None = None) -> Config:
+        """A config from plain data; keys it lacks keep `base`'s values (default:
+        Config(), Table 1)."""
+        cfg = cls() if base is None else cls.from_dict(base.to_dict())
         if not isinstance(data, dict):
             raise ConfigError(f"{where}: expected a table of sections, got {type(data).__name__}")
         for name, values in data.items():
@@ -248,9 +264,10 @@ class Config:
         return cfg
 
     @classmethod
-    def load(cls, path: str | Path) -> Config:
+    def load(cls, path: str | Path, base: Config | None = None) -> Config:
+        """A TOML config file; keys it lacks keep `base`'s values (default: Table 1)."""
         p = Path(path)
-        return cls.from_dict(read_toml(p, "config", ConfigError), where=str(p))
+        return cls.from_dict(read_toml(p, "config", ConfigError), where=str(p), base=base)
 
     def dumps(self) -> str:
         import tomli_w
@@ -316,6 +333,14 @@ class Config:
         if self.stage2.objective not in ("paper", "distance"):
             raise ConfigError(f"stage2.objective = {self.stage2.objective!r}: expected "
                               "'paper' or 'distance'")
+        for key, allowed in (("init", ("zero", "structured")), ("search", ("full", "structured"))):
+            value = getattr(self.stage2, key)
+            if value not in allowed:
+                raise ConfigError(f"stage2.{key} = {value!r}: expected "
+                                  f"{' or '.join(map(repr, allowed))}")
+        if self.stage2.search == "structured" and self.stage2.optimizer != "cmaes":
+            raise ConfigError("stage2.search = 'structured' searches a few parameters with "
+                              "CMA-ES: it needs stage2.optimizer = 'cmaes'")
         if self.stage2.gyro not in ("rate", "gravity"):
             raise ConfigError(f"stage2.gyro = {self.stage2.gyro!r}: expected 'rate' or "
                               "'gravity'")
@@ -339,6 +364,41 @@ class Config:
         if self.stage1.energy and self.sim.gravity <= 0:
             raise ConfigError("stage1.energy = true needs sim.gravity > 0 (the energy height "
                               "z + v²/2g divides by it)")
+
+
+# ------------------------------------------------------------------ presets
+# Config() is the paper's Table 1 (and DESIGN.md where the paper is silent).
+# Each command runs by default with its `patagia` preset on top: the settings
+# that deliver a flyer (evolve) and a path follower (train), measured in
+# benchmarks/RESULTS.md and argued in docs/model.md ("Presets"). `--preset
+# paper` runs with Table 1 alone: eq. 11 and its start, the zero network,
+# eq. 12-13. A --config file and --set items go on top of either.
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "patagia": {
+        "evolve": {"stage1.energy": True, "stage1.energy_weight": 5.0, "fitness.steps": 600,
+                   "sim.roll_rate": 0.5, "ga.population": 100, "ga.generations": 70},
+        "train": {"stage2.init": "structured", "stage2.search": "structured",
+                  "stage2.optimizer": "cmaes", "stage2.cmaes_sigma": 1.0,
+                  "stage2.objective": "distance", "stage2.curriculum": True,
+                  "stage2.from_trim": True, "stage2.gyro": "gravity",
+                  "stage2.population": 24, "stage2.generations": 150,
+                  "stage2.tail_motion_weight": 5.0},
+    },
+    "paper": {},
+}
+PRESET_NAMES = tuple(PRESETS)
+
+
+def preset(name: str, command: str) -> Config:
+    """Config() with preset `name`'s settings for `command` (evolve, train; other
+    commands have none) on top."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(PRESET_NAMES)})")
+    cfg = Config()
+    for key, value in PRESETS[name].get(command, {}).items():
+        cfg.set(key, value)
+    cfg.validate()
+    return cfg
 
 
 def _sections(cfg: Config) -> list[str]:

@@ -106,6 +106,14 @@ class Genome:
         """Wing joint DOFs of both wings (the paper's N)."""
         return 4 * len(self.segments)
 
+    @property
+    def joint_names(self) -> list[str]:
+        """The wing joints in actuator order (develop's, and the network's
+        outputs'): the left wing's segments root first, θ then ψ each, then the
+        right wing's."""
+        return [f"{side}{i}_{dof}" for side in "LR" for i in range(len(self.segments))
+                for dof in ("theta", "psi")]
+
 
 # ------------------------------------------------------------------ random
 def random_genome(rng: np.random.Generator, ranges: GenomeRanges | None = None,

@@ -23,9 +23,11 @@ import numpy as np
 from ..model import operators
 from ..model.config import Config, ConfigError
 from ..model.genome import Genome, GenomeError, random_genome
-from ..runs import RunDir, RunDirError, check_rng_state, write_atomic
+from ..runs import RunDir, RunDirError, check_rng_state, write_atomic, write_trim
 from ..search.ga import Breeding, Variation, n_elites, next_generation
 from ..sim.evaluate import Evaluator, Flight, LocalEvaluator
+from ..sim.flight import FlightError
+from ..sim.trim import measure_trim
 from .progress import Progress
 
 STAGE = "stage1"
@@ -255,6 +257,10 @@ def _finish(run: RunDir, gen: Generation, cfg: Config) -> tuple[Genome, dict[str
     best = gen.population[gen.best_index]
     write_atomic(run.path / "best.xml", export_mjcf(best, cfg))
     write_atomic(run.path / "best.json", best.to_json() + "\n")
+    try:
+        write_trim(run.path, measure_trim(best, cfg))
+    except FlightError as e:  # the best cannot be flown again: no trim to record
+        print(f"patagia: warning: no trim recorded for the best creature: {e}", file=sys.stderr)
     return best, gen.records[gen.best_index]
 
 

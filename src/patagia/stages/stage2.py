@@ -25,14 +25,18 @@ import numpy as np
 
 from ..model.brain import Brain, BrainError, Layout
 from ..model.config import Config, Stage2Config
+from ..model.curriculum import Phase, phase_at, phases
 from ..model.genome import Genome
 from ..model.paths import FlightPath, generation_paths, resolve
-from ..runs import RunDir, RunDirError, check_rng_state, read_train_meta, write_atomic
+from ..model.structured import law_weights, start_params
+from ..model.trim import Trim, stage2_settings
+from ..runs import RunDir, RunDirError, check_rng_state, read_train_meta, read_trim, write_atomic
 from ..search.cmaes import CMAES
 from ..search.ga import Breeding
 from ..search.optimizer import Optimizer, best_index
 from ..search.vector_ga import VectorGA
 from ..sim.evaluate import Evaluation, Evaluator, PathEvaluator
+from ..sim.trim import measure_trim
 from .progress import Progress
 
 STAGE = "stage2"
@@ -50,23 +54,82 @@ def next_check_time(current: float, survivors: int, population: int, period: flo
 
 
 # -------------------------------------------------------------- scoring
-def objective(ev: Evaluation, st: Stage2Config) -> np.ndarray:
+def objective(ev: Evaluation, st: Stage2Config, tail_motion: np.ndarray | None = None
+              ) -> np.ndarray:
     """What the optimizer minimises (config `stage2.objective`): eq. 12-13's
     path fitness, or mean distance - completion_weight x completion with the
-    blow-up penalty Q kept."""
+    blow-up penalty Q kept; plus stage2.tail_motion_weight x `tail_motion`
+    (each candidate's, `tail_motion`) when that weight is not zero."""
     if st.objective == "paper":
-        return ev.fitness
-    blown = np.array([g == "blowup" for g in ev.groups], dtype=np.float64)
-    return ev.mean_distance - st.completion_weight * ev.completion + st.penalty_blowup * blown
+        score = ev.fitness
+    else:
+        blown = np.array([g == "blowup" for g in ev.groups], dtype=np.float64)
+        score = ev.mean_distance - st.completion_weight * ev.completion \
+            + st.penalty_blowup * blown
+    if st.tail_motion_weight > 0 and tail_motion is not None:
+        score = score + st.tail_motion_weight * tail_motion
+    return score
+
+
+def tail_motion(results: list, n_paths: int) -> np.ndarray:
+    """Each candidate's mean tail motion a control step, degrees of bend plus
+    twist, over its flights (recorded; those of one candidate together)."""
+    motion = []
+    for r in results:
+        pose = np.degrees(np.asarray(r.recording["tail_pose"])[1:, :2])
+        motion.append(float(np.abs(np.diff(pose, axis=0)).sum(axis=1).mean())
+                      if len(pose) > 1 else 0.0)
+    return np.asarray(motion).reshape(-1, n_paths).mean(axis=1)
+
+
+# ------------------------------------------------------------------ trim
+# the longest random path (random_path's default length, difficulty 0.5): the
+# 99th percentile of 300 draws is 3.18 km, the longest 3.22 km
+RANDOM_PATH_LENGTH = 3300.0
+# the start roll under which a genome file's trim is measured: stage 1's
+# (model/config.py PRESETS), so spiral stability means the same as in trim.json
+TRIM_ROLL_RATE = 0.5
+
+
+def creature_trim(source: str, genome: Genome, cfg: Config) -> tuple[Trim, str]:
+    """The trim of the creature `train --creature source` names, and where it
+    comes from: a stage-1 run folder's trim.json, or (a genome file, a run made
+    before trims were recorded) measured now under `cfg` with stage 1's start
+    roll."""
+    folder = Path(source)
+    if folder.is_dir():
+        trim = read_trim(folder)
+        if trim is not None:
+            return trim, f"{folder / 'trim.json'}"
+    at = Config.from_dict(cfg.to_dict())
+    at.sim.roll_rate = TRIM_ROLL_RATE
+    return measure_trim(genome, at), "measured"
+
+
+def trim_settings(cfg: Config, trim: Trim, paths_spec: str, given: set[str]
+                  ) -> dict[str, Any]:
+    """The settings stage2.from_trim takes from `trim` (model/trim.py) for a run
+    on `paths_spec` (its curriculum's paths included), leaving out the keys in
+    `given` (the user's own --set and --config keys win)."""
+    st = cfg.stage2
+    length = 0.0
+    for phase in phases(paths_spec, st.generations, st.curriculum):
+        for spec in phase.paths:
+            length = max(length, RANDOM_PATH_LENGTH if spec.startswith("random:")
+                         else resolve(spec, st.path_glide_ratio).length)
+    settings = stage2_settings(trim, length, cfg.sim.control_dt)
+    return {k: v for k, v in settings.items() if k not in given}
 
 
 # ------------------------------------------------------------ optimiser
-def make_optimizer(st: Stage2Config, x0: np.ndarray, seed: int) -> Optimizer:
-    """The optimiser of `stage2.optimizer`, starting from weights `x0`: the GA's
-    first individual and the centre of its random ones (the zero vector
-    reproduces the stage-1 gait exactly: a sound start), or CMA-ES's mean."""
+def make_optimizer(st: Stage2Config, x0: np.ndarray, seed: int, sigma: float = 1.0
+                   ) -> Optimizer:
+    """The optimiser of `stage2.optimizer`, starting from `x0` (weights, or the
+    structured law's parameters): the GA's first individual and the centre of
+    its random ones (the zero vector reproduces the stage-1 gait exactly: a
+    sound start), or CMA-ES's mean, with step size `sigma` x stage2.cmaes_sigma."""
     if st.optimizer == "cmaes":
-        return CMAES(x0, st.cmaes_sigma, st.population, seed)
+        return CMAES(x0, st.cmaes_sigma * sigma, st.population, seed)
     return VectorGA(x0, st.population, seed, Breeding.from_config(st), st.init_scale,
                     st.mutation_rate, st.mutation_scale, st.crossover_points)
 
@@ -83,29 +146,59 @@ class _Run:
     paths_spec: str
     seed: int
     flight_path: FlightPath | None  # the training path, or None for random:K
-    start: np.ndarray | None        # --init's weights
+    start: np.ndarray | None        # the search's start: --init's weights or law parameters
     checkpoint: dict[str, Any] | None
+    plan: list[Phase]               # the curriculum's phases (one without it)
 
 
 def _new_run(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int,
-             overwrite: bool, flight_path: FlightPath | None, init: Brain | None) -> _Run:
+             overwrite: bool, flight_path: FlightPath | None, init: Brain | None,
+             notes: dict[str, Any]) -> _Run:
     st = cfg.stage2
     if not paths_spec.startswith("random:"):
         generation_paths(paths_spec, cfg, seed, 0)  # refuse a bad path before touching `out`
+    layout = Layout.for_genome(genome, st.hidden_ratio)
     if init is not None:  # and a brain that does not fit
-        _check_init(init, genome, Layout.for_genome(genome, st.hidden_ratio))
+        _check_init(init, genome, layout)
+    start = _start(st, genome, layout, init)  # and a start the search cannot use
+    plan = phases(paths_spec, st.generations, st.curriculum)
     folder = RunDir.create(out, STAGE, seed, overwrite=overwrite, lock=True)  # ours until unlock()
     write_atomic(folder.path / "config.toml", cfg.dumps())
     meta: dict[str, Any] = {"genome": genome.to_dict(), "paths": paths_spec, "seed": seed,
-                            "optimizer": st.optimizer}
-    if init is not None:
-        meta["init"] = [float(x) for x in init.weights]
+                            "optimizer": st.optimizer, "search": st.search,
+                            "phases": [p.to_dict() for p in plan], **notes}
+    if start is not None:
+        meta["init"] = [float(x) for x in start]
     if not paths_spec.startswith("random:"):
         flight_path = flight_path or resolve(paths_spec, st.path_glide_ratio)
         meta["path"] = flight_path.to_dict()
     write_atomic(folder.path / "train.json", json.dumps(meta, indent=1) + "\n")
-    start = None if init is None else np.array(meta["init"], dtype=np.float64)
-    return _Run(folder, cfg, genome, paths_spec, seed, flight_path, start, None)
+    start = None if start is None else np.array(meta["init"], dtype=np.float64)
+    return _Run(folder, cfg, genome, paths_spec, seed, flight_path, start, None, plan)
+
+
+def _start(st: Stage2Config, genome: Genome, layout: Layout, init: Brain | None
+           ) -> np.ndarray | None:
+    """Where the search starts (None: the zero network): --init's weights, or
+    its structured parameters for the structured search, or the structured
+    start (stage2.init)."""
+    if st.search == "structured":
+        if st.init != "structured":
+            raise BrainError("stage2.search = 'structured' starts from the structured "
+                             "network: it needs stage2.init = 'structured'")
+        law_weights(start_params(), genome, layout)  # refuse a network too small for it
+        if init is None:
+            return start_params()
+        if init.law is None:
+            raise BrainError("--init: that brain has no structured parameters (it was not "
+                             "trained by the structured search): train on with --set "
+                             "stage2.search=full --set stage2.optimizer=ga")
+        return init.law
+    if init is not None:
+        return init.weights
+    if st.init == "structured":
+        return law_weights(start_params(), genome, layout)
+    return None
 
 
 def _resumed_run(out: str) -> _Run:
@@ -121,8 +214,16 @@ def _resumed_run(out: str) -> _Run:
     if "path" in meta:  # the training path as it was when the run started
         flight_path = FlightPath(meta["path"]["name"], np.array(meta["path"]["waypoints"]))
     start = np.array(meta["init"], dtype=np.float64) if "init" in meta else None
+    try:  # runs made before the curriculum: one phase
+        plan = [Phase.from_dict(p) for p in meta["phases"]] if "phases" in meta else \
+            [Phase((meta["paths"],), 0, 1.0)]
+        if not plan or plan[0].start != 0:
+            raise ValueError("the first phase must start at generation 0")
+    except (KeyError, TypeError, ValueError) as e:
+        raise RunDirError(f"{folder.path / 'train.json'}: phases are not a curriculum: "
+                          f"{e}") from None
     return _Run(folder, cfg, genome, meta["paths"], meta["seed"], flight_path, start,
-                checkpoint)
+                checkpoint, plan)
 
 
 def _run_config(path: Path) -> Config:
@@ -153,46 +254,72 @@ def _optimizer_state(checkpoint: dict[str, Any]) -> dict[str, Any]:
 def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
           workers: int = 1, resume: bool = False, overwrite: bool = False,
           progress: bool = True, flight_path: FlightPath | None = None,
-          evaluator: Evaluator | None = None, init: Brain | None = None) -> dict[str, Any]:
+          evaluator: Evaluator | None = None, init: Brain | None = None,
+          notes: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run (or resume) stage 2 into run folder `out`; returns a summary (the
     best fitness, the generations run, the history).
 
     The flights go through `evaluator` (any `sim.evaluate.Evaluator`, e.g. a
     `RayEvaluator`; default: `workers` local threads). `init` (a brain of this
-    creature and layout) is the start point instead of the zero vector (a
-    curriculum: train on one path, go on with another). On resume the run
-    folder's config, creature, paths and seed are used, not the arguments."""
+    creature and layout) is the start point instead of the zero vector or the
+    structured start (stage2.init). With stage2.curriculum the run goes through
+    the phases of `model.curriculum`; with stage2.search = "structured" the
+    optimizer searches the structured law's parameters (model/structured.py).
+    `notes` (plain data: the trim and the settings derived from it) go into
+    train.json. On resume the run folder's config, creature, paths and seed
+    are used, not the arguments."""
     r = _resumed_run(out) if resume else \
-        _new_run(cfg, genome, paths_spec, out, seed, overwrite, flight_path, init)
+        _new_run(cfg, genome, paths_spec, out, seed, overwrite, flight_path, init, notes or {})
     cfg, st, genome, run = r.cfg, r.cfg.stage2, r.genome, r.folder
     trainer = PathEvaluator(cfg, genome, workers, evaluator)
     layout = trainer.layout
-    x0 = np.zeros(layout.n_weights) if r.start is None else r.start
-    if x0.shape != (layout.n_weights,):
-        raise RunDirError(f"{run.path / 'train.json'}: init has {x0.size} weights, "
-                          f"expected {layout.n_weights}")
-    opt = make_optimizer(st, x0, r.seed)
+    structured = st.search == "structured"
+    dims = len(start_params()) if structured else layout.n_weights
+    x0 = np.zeros(dims) if r.start is None else r.start
+    if x0.shape != (dims,):
+        raise RunDirError(f"{run.path / 'train.json'}: init has {x0.size} values, "
+                          f"expected {dims}")
+
+    def weights(x: np.ndarray) -> np.ndarray:
+        return law_weights(x, genome, layout) if structured else x
+
+    def brain(x: np.ndarray) -> Brain:
+        return Brain(genome, layout, weights(x), config=cfg.to_dict(),
+                     law=np.asarray(x) if structured else None)
+
     period = st.steps * cfg.sim.control_dt
     if r.checkpoint is None:
         generation, check_time, history = 0, st.check_alpha * period, []
+        phase = 0
     else:
+        phase = phase_at(r.plan, max(r.checkpoint.get("generation", 0) - 1, 0))
+        x0 = _phase_start(r.checkpoint, x0, dims, run.path)
+    opt = make_optimizer(st, x0, r.seed, r.plan[phase].sigma)
+    if r.checkpoint is not None:
         generation, check_time, history = _restore(r.checkpoint, opt, run.path)
 
     def paths_of(generation: int) -> list[FlightPath]:
-        if r.flight_path is not None:
+        specs = r.plan[phase_at(r.plan, generation)].paths
+        if specs == (r.paths_spec,) and r.flight_path is not None:
             return [r.flight_path]
-        return generation_paths(r.paths_spec, cfg, r.seed, generation)
+        return [p for spec in specs for p in generation_paths(spec, cfg, r.seed, generation)]
 
-    flights = st.population * len(paths_of(generation))  # per generation
+    flights = st.population * len(paths_of(generation))  # per generation (the first's)
     with Progress("stage 2", st.generations, st.generations * flights, enabled=progress,
                   done=generation * flights) as bar:
         while generation < st.generations:
+            if phase_at(r.plan, generation) != phase:  # the next phase, from this one's best
+                x0 = _phase_best(opt, r.plan[phase])
+                phase = phase_at(r.plan, generation)
+                opt = make_optimizer(st, x0, r.seed + phase, r.plan[phase].sigma)
             t0 = time.perf_counter()
             candidates = opt.ask()
             paths = paths_of(generation)
-            ev, _ = trainer.evaluate(candidates, paths, check_time)
+            record = st.tail_motion_weight > 0
+            ev, results = trainer.evaluate([weights(x) for x in candidates], paths, check_time,
+                                           record=record)
             bar.advance(len(candidates) * len(paths), generation)
-            score = objective(ev, st)
+            score = objective(ev, st, tail_motion(results, len(paths)) if record else None)
             i = best_index(score)
             row = {"generation": generation, "best": float(score[i]),
                    "mean": float(np.mean(score)), "median": float(np.median(score)),
@@ -203,7 +330,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
                    "best_mean_distance": float(ev.mean_distance[i]),
                    "seconds": round(time.perf_counter() - t0, 3)}
             history.append(row)
-            Brain(genome, layout, candidates[i]).save(run.generation_path(generation))
+            brain(candidates[i]).save(run.generation_path(generation))
             opt.tell(candidates, score)
             new_check = next_check_time(check_time, row["survivors"], len(candidates), period,
                                         st.check_alpha)
@@ -215,15 +342,38 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
             generation += 1
             run.write_history(HISTORY_COLUMNS, history)
             run.write_checkpoint(STAGE, {"generation": generation, "check_time": check_time,
-                                         "history": history, "optimizer": opt.state()})
+                                         "history": history, "optimizer": opt.state(),
+                                         "phase_start": [float(v) for v in x0]})
             bar.generation_done(generation - 1, _summary(row), row["seconds"])
-    best_w, best_f = opt.best
-    Brain(genome, layout, best_w).save(run.path / "best.json")
+    best_x, best_f = opt.best
+    brain(best_x).save(run.path / "best.json")
     from ..sim.develop import export_mjcf
 
     write_atomic(run.path / "best.xml", export_mjcf(genome, cfg))
     run.unlock()
     return {"best_fitness": best_f, "generations": generation, "history": history}
+
+
+def _phase_best(opt: Optimizer, phase: Phase) -> np.ndarray:
+    """Where the next phase starts: this one's best; on random paths, where each
+    generation flies other paths, CMA-ES's mean instead of one lucky draw."""
+    if isinstance(opt, CMAES) and any(p.startswith("random:") for p in phase.paths):
+        return opt.mean
+    return opt.best[0]
+
+
+def _phase_start(checkpoint: dict[str, Any], x0: np.ndarray, dims: int, folder: Path
+                 ) -> np.ndarray:
+    """The start of the phase a checkpoint's optimizer began at (checkpoints of
+    runs before the curriculum: the run's start)."""
+    if "phase_start" not in checkpoint:
+        return x0
+    x = checkpoint["phase_start"]
+    if not (isinstance(x, list) and len(x) == dims and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in x)):
+        raise RunDirError(f"checkpoint in {folder}: phase_start is not {dims} finite numbers")
+    return np.array(x, dtype=np.float64)
 
 
 def _restore(checkpoint: dict[str, Any], opt: Optimizer, folder: Path
