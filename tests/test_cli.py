@@ -97,7 +97,8 @@ def test_simulate_a_run_folder_flies_its_best_with_the_runs_own_config(tmp_path)
     import csv
 
     run_dir = tmp_path / "run"
-    run("evolve", "--out", str(run_dir), "--seed", "2", "--workers", "1",
+    # eq. 11 alone (the paper's preset): the default's energy term is not what simulate prints
+    run("evolve", "--out", str(run_dir), "--seed", "2", "--workers", "1", "--preset", "paper",
         "--set", "ga.population=6", "--set", "ga.generations=2", "--set", "fitness.steps=40",
         "--set", "sim.substep=0.0025")
     with open(run_dir / "history.csv") as f:

@@ -17,10 +17,14 @@ def test_demo_runs_end_to_end_with_a_tiny_budget(tmp_path):
                         "--quick"], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     assert "patagia view" in p.stdout
-    for f in ("stage1/best.json", "stage1/history.csv", "stage2/best.json",
-              "stage2/history.csv", "media/flight.mp4", "media/path.mp4", "media/strip.png",
-              "media/plots/fitness.png", "media/plots/coefficients.png"):
+    for f in ("stage1/best.json", "stage1/history.csv", "stage1/trim.json",
+              "media/flight.mp4", "media/strip.png", "media/plots/fitness.png",
+              "media/plots/coefficients.png", "media/path.mp4", "media/path_strip.png",
+              "media/path_plots/flight.png"):
         assert (out / f).stat().st_size > 0, f
+    # its tiny budget breeds no path follower, and it says so before showing the shipped one
+    assert "bred no glider" in p.stdout or "not yet a path follower" in p.stdout
+    assert "examples/energy_slow_seed1_course_brain.json" in p.stdout
     strip = iio.imread(out / "media" / "strip.png")
     assert strip.ndim == 3 and np.std(strip) > 5  # a picture, not a blank
     # a second demo into the same folder is refused, nothing overwritten

@@ -1,7 +1,8 @@
 """The examples fly, and small runs evolve, exactly as recorded before the
 package was re-laid-out (tests/data, made by the commands below at 98a187b on
 the 2-core AMD EPYC): a redesign changes where code lives, not what it computes.
-A change meant to alter the physics or the search records these again."""
+A change meant to alter the physics or the search records these again. The
+runs were recorded with the defaults of then, Table 1: `--preset paper` now."""
 
 from __future__ import annotations
 
@@ -50,19 +51,21 @@ def test_example_flies_exactly_as_recorded(name, capsys):
 GLIDER = str(EX / "glider.json")
 RUNS = {
     "history_stage2_ga_left_seed3.csv": [
-        "train", "--creature", GLIDER, "--path", "left", "--seed", "3",
+        "train", "--creature", GLIDER, "--path", "left", "--seed", "3", "--preset", "paper",
         "--set", "stage2.population=12", "--set", "stage2.generations=4",
         "--set", "stage2.steps=200"],
     "history_stage2_cmaes_left_seed3.csv": [
         "train", "--creature", GLIDER, "--path", "left", "--seed", "3", "--optimizer", "cmaes",
+        "--preset", "paper",
         "--set", "stage2.population=12", "--set", "stage2.generations=4",
         "--set", "stage2.steps=200"],
     "history_stage2_random2_distance_seed5.csv": [
-        "train", "--creature", GLIDER, "--paths", "random:2", "--seed", "5",
+        "train", "--creature", GLIDER, "--paths", "random:2", "--seed", "5", "--preset", "paper",
         "--set", "stage2.population=8", "--set", "stage2.generations=3",
         "--set", "stage2.steps=200", "--set", "stage2.objective=distance"],
     "history_stage1_seed4.csv": [
-        "evolve", "--seed", "4", "--set", "ga.population=12", "--set", "ga.generations=3",
+        "evolve", "--seed", "4", "--preset", "paper", "--set", "ga.population=12",
+        "--set", "ga.generations=3",
         "--set", "fitness.steps=100"],
 }
 

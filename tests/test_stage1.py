@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from patagia import cli, runs
-from patagia.model.config import Config
+from patagia.model.config import Config, preset
 from patagia.model.genome import Genome, random_genome
 from patagia.sim.episode import Result
 from patagia.sim.evaluate import Flight, LocalEvaluator
@@ -203,7 +203,7 @@ def test_a_genome_that_fails_to_develop_is_a_blowup_in_the_pipeline(monkeypatch)
 # -------------------------------------------------------------------- resume
 def test_resume_after_kill_9_equals_the_uninterrupted_run(tmp_path):
     sets = ["ga.population=8", "ga.generations=6", "fitness.steps=100"]
-    cfg = Config()
+    cfg = preset("patagia", "evolve")  # what the command line runs by default
     cfg.apply_overrides(sets)
     evolve(cfg, tmp_path / "ref", seed=11, workers=2)
 

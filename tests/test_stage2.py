@@ -9,12 +9,9 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import mujoco
@@ -22,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support.killing import kill_midway
 
 from patagia import _core
 from patagia.model.brain import Brain, Layout
@@ -448,8 +446,10 @@ TINY = ["--set", "stage2.population=10", "--set", "stage2.generations=5",
 
 
 def _train_cmd(genome_file: Path, out: Path, *extra: str) -> list[str]:
+    # the paper's settings (Table 1): what these tests pin is the paper's GA and CMA-ES
+    # over the whole network; the default preset's search is tests/test_pipeline.py's
     return [*CLI, "train", "--creature", str(genome_file), "--path", "straight", "--out",
-            str(out), "--quiet", "--workers", "2", *TINY, *extra]
+            str(out), "--quiet", "--workers", "2", "--preset", "paper", *TINY, *extra]
 
 
 def _history(run: Path) -> list[dict[str, str]]:
@@ -527,7 +527,8 @@ def test_a_short_train_run_improves_on_its_first_generation_and_on_the_stage1_ga
     out = tmp_path / "run"
     done = subprocess.run(
         [*CLI, "train", "--creature", str(glider), "--path", "left", "--out", str(out),
-         "--quiet", "--workers", "2", "--seed", "1", "--set", "stage2.population=10",
+         "--quiet", "--workers", "2", "--seed", "1", "--preset", "paper",
+         "--set", "stage2.population=10",
          "--set", "stage2.generations=6", "--set", "stage2.steps=600",
          "--set", "stage2.check_alpha=1.0", "--set", "stage2.hidden_ratio=0.2"],
         capture_output=True, text=True, timeout=120)
@@ -566,33 +567,6 @@ def test_train_check_time_follows_eq14(cmaes_run):
     assert ev.fitness[0] == best[g]
 
 
-def _kill_midway(cmd: list[str], out: Path, after: int) -> int:
-    """Start a run, kill -9 it once `after` generations are checkpointed; the
-    generation reached at the kill."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        deadline = time.time() + 90
-        while time.time() < deadline:
-            try:
-                gen = json.loads((out / "checkpoint.json").read_text())["generation"]
-            except (OSError, ValueError, KeyError):
-                gen = 0
-            if gen >= after:
-                break
-            assert proc.poll() is None, proc.stderr.read().decode()
-            time.sleep(0.01)
-        assert proc.poll() is None, "the run finished before it could be killed"
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
-    assert not (out / "best.json").exists()
-    return json.loads((out / "checkpoint.json").read_text())["generation"]
-
-
 @pytest.mark.parametrize("optimizer", ["ga", "cmaes"])
 def test_resume_after_kill_equals_uninterrupted(tmp_path, genome_file, ga_run, cmaes_run,
                                                 optimizer):
@@ -600,7 +574,7 @@ def test_resume_after_kill_equals_uninterrupted(tmp_path, genome_file, ga_run, c
     extra = ["--set", "stage2.check_alpha=1.0"] if optimizer == "ga" else \
         ["--optimizer", "cmaes"]
     out = tmp_path / "run"
-    reached = _kill_midway(_train_cmd(genome_file, out, *extra), out, after=2)
+    reached = kill_midway(_train_cmd(genome_file, out, *extra), out, after=2)
     assert 2 <= reached < 5
     done = subprocess.run([*CLI, "train", "--out", str(out), "--resume", "--quiet",
                            "--workers", "1"], capture_output=True, text=True, timeout=120)
@@ -867,7 +841,7 @@ def test_resume_after_kill_with_init_equals_uninterrupted(tmp_path, genome_file,
                           text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     out = tmp_path / "run"
-    reached = _kill_midway(_train_cmd(genome_file, out, *extra), out, after=2)
+    reached = kill_midway(_train_cmd(genome_file, out, *extra), out, after=2)
     assert 2 <= reached < 5
     done = subprocess.run([*CLI, "train", "--out", str(out), "--resume", "--quiet"],
                           capture_output=True, text=True, timeout=120)

@@ -1,7 +1,10 @@
-"""`patagia demo`: from nothing to a video in a few minutes — a small stage 1,
-a small stage 2 on a short path, then the video, the strip, the plots and the
-`patagia view` line to run. It only chains the public commands, so what it
-shows is what a user gets from them."""
+"""`patagia demo`: from nothing to videos in a few minutes — a small stage 1
+with its video, strip and plots; then, where the creature it bred glides, a
+small stage 2 on one turn; and a creature following a path, in a video, a strip
+and plots: the demo's own when its stage 2 learnt the turn, else (saying so)
+the shipped evolved creature with its course brain. Then the `patagia view`
+line to run. It only chains the public commands, so what it shows is what a
+user gets from them."""
 
 from __future__ import annotations
 
@@ -12,11 +15,16 @@ from pathlib import Path
 from ..errors import InputError
 from .common import SEED, WORKERS
 
-# (stage-1 population, generations, steps), (stage-2 population, generations, steps), video s
+# (stage-1 population, generations, steps), (stage-2 population, generations), video s
 BUDGETS = {
-    "default": ((40, 8, 400), (30, 8, 600), 12.0),
-    "quick": ((8, 2, 60), (6, 2, 80), 1.0),
+    "default": ((40, 8, 400), (12, 8), 12.0),
+    "quick": ((8, 2, 60), (4, 2), 1.0),
 }
+OWN_PATH = "left"  # the demo's own stage 2: one turn, which a small search can learn
+FOLLOWED = 0.95  # completion of a path that counts as following it
+# the shipped creature and brain the demo shows where its budget bred no follower
+EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
+SHIPPED = ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", "course")
 
 
 def _run(argv: list[str]) -> None:
@@ -28,9 +36,18 @@ def _run(argv: list[str]) -> None:
         raise SystemExit(code)
 
 
+def _completion(run: Path) -> float:
+    """The best completion a stage-2 run's last generation reached."""
+    from ..runs import read_history
+
+    return float(read_history(run / "history.csv")["best_completion"][-1])
+
+
 def demo(out: Path, quick: bool = False, seed: int = 1, workers: int = 2,
          overwrite: bool = False) -> dict[str, Path]:
-    (p1, g1, s1), (p2, g2, s2), seconds = BUDGETS["quick" if quick else "default"]
+    from ..runs import read_trim
+
+    (p1, g1, s1), (p2, g2), seconds = BUDGETS["quick" if quick else "default"]
     out.mkdir(parents=True, exist_ok=True)
     s1_dir, s2_dir, media = out / "stage1", out / "stage2", out / "media"
     media.mkdir(exist_ok=True)
@@ -41,22 +58,53 @@ def demo(out: Path, quick: bool = False, seed: int = 1, workers: int = 2,
     _run(["evolve", "--out", str(s1_dir), "--seed", str(seed), "--workers", str(workers),
           "--set", f"ga.population={p1}", "--set", f"ga.generations={g1}",
           "--set", f"fitness.steps={s1}", *flags])
-    _run(["train", "--creature", str(s1_dir), "--path", "left", "--out", str(s2_dir),
-          "--seed", str(seed), "--workers", str(workers), "--quiet",
-          "--set", f"stage2.population={p2}", "--set", f"stage2.generations={g2}",
-          "--set", f"stage2.steps={s2}", *flags])
-    files = {"video": media / "flight.mp4", "path_video": media / "path.mp4",
-             "strip": media / "strip.png", "plots": media / "plots"}
+    files = {"video": media / "flight.mp4", "strip": media / "strip.png",
+             "plots": media / "plots", "path_video": media / "path.mp4",
+             "path_strip": media / "path_strip.png", "path_plots": media / "path_plots"}
     _run(["render", str(s1_dir), "--seconds", str(seconds), "-o", str(files["video"])])
-    _run(["render", str(s1_dir), "--brain", str(s2_dir), "--path", "left",
-          "--seconds", str(seconds), "-o", str(files["path_video"])])
     _run(["render", str(s1_dir), "--seconds", str(max(seconds, 3.0)), "--strip",
           "-o", str(files["strip"])])
     _run(["plot", str(s1_dir), "-o", str(files["plots"])])
-    print(f"\ndemo done in {time.time() - t0:.0f} s: stage 1 in {s1_dir}, stage 2 in {s2_dir}")
+    trim = read_trim(s1_dir)
+    follower = None
+    if trim is not None and trim.aloft and trim.spirally_stable:
+        _run(["train", "--creature", str(s1_dir), "--path", OWN_PATH, "--out", str(s2_dir),
+              "--seed", str(seed), "--workers", str(workers), "--quiet",
+              "--set", f"stage2.population={p2}", "--set", f"stage2.generations={g2}",
+              *flags])
+        done = _completion(s2_dir)
+        if done >= FOLLOWED:
+            follower = (str(s1_dir), str(s2_dir), OWN_PATH)
+        else:
+            print(f"\nThe demo's stage 2 ({p2} x {g2}) reached {done:.0%} of the {OWN_PATH!r} "
+                  "path: not yet a path follower.")
+    else:
+        why = "no trim was recorded" if trim is None else trim.summary()
+        print(f"\nThe demo's small stage-1 budget ({p1} x {g1}, {s1 * 0.05:g} s flights) "
+              f"bred no glider that stays aloft 100 s and keeps level ({why}); the "
+              "default `patagia evolve` (100 x 70) usually does (benchmarks/RESULTS.md).")
+    if follower is None:
+        creature, brain, path = (str(EXAMPLES / f) for f in SHIPPED)
+        if not Path(creature).is_file():
+            raise InputError(f"the shipped example {creature} is missing: the demo runs "
+                             "from a checkout of the repository")
+        follower = (creature, brain, SHIPPED[2])
+        print(f"Stage 2 below flies the shipped evolved creature examples/{SHIPPED[0]} with "
+              f"its brain examples/{SHIPPED[1]} (made by `patagia train`: examples/README.md) "
+              f"on the {SHIPPED[2]!r} path.\n")
+    creature, brain, path = follower
+    flown = ["--brain", brain, "--path", path]
+    _run(["render", creature, *flown, "--fps", "10" if not quick else "30",
+          *(["--seconds", str(seconds)] if quick else []), "-o", str(files["path_video"])])
+    _run(["render", creature, *flown, "--strip", *(["--seconds", "3"] if quick else []),
+          "-o", str(files["path_strip"])])
+    _run(["plot", creature, *flown, *(["--seconds", str(seconds)] if quick else []),
+          "-o", str(files["path_plots"])])
+    print(f"\ndemo done in {time.time() - t0:.0f} s: stage 1 in {s1_dir}"
+          + (f", stage 2 in {s2_dir}" if s2_dir.exists() else ""))
     for name, f in files.items():
         print(f"  {name:>10}: {f}")
-    print(f"watch it in a browser:  patagia view {s1_dir} --brain {s2_dir} --path left")
+    print(f"watch it in a browser:  patagia view {creature} --brain {brain} --path {path}")
     return files
 
 

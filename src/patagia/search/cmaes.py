@@ -1,7 +1,7 @@
 """CMA-ES (N. Hansen and A. Ostermeier, "Completely derandomized
 self-adaptation in evolution strategies", Evolutionary Computation 9(2),
 2001; N. Hansen, "The CMA Evolution Strategy: A Tutorial", arXiv:1604.00772)
-through the `cma` package (pycma, optional extra `patagia[cmaes]`), behind the
+through the `cma` package (pycma, a dependency of patagia), behind the
 ask/tell interface of `search.optimizer`. Lower fitness is better, as in pycma.
 
 Above DIAGONAL_ABOVE dimensions it adapts only a diagonal covariance
@@ -39,7 +39,7 @@ class CMAES(Optimizer):
         try:
             import cma
         except ImportError:
-            raise InputError("CMA-ES needs the cma package: pip install 'patagia[cmaes]'") \
+            raise InputError("CMA-ES needs the cma package: pip install cma") \
                 from None
         self._cma = cma
         self.x0 = np.array(x0, dtype=np.float64)

@@ -334,9 +334,10 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
             opt.tell(candidates, score)
             new_check = next_check_time(check_time, row["survivors"], len(candidates), period,
                                         st.check_alpha)
-            if new_check > check_time:
+            if new_check > check_time and st.objective == "paper":
                 # a stricter check: a best found under the old one may fail it, so the
-                # next generation's best takes over (the GA re-flies its elites anyway)
+                # next generation's best takes over (the GA re-flies its elites anyway);
+                # the distance objective does not depend on the check
                 opt.objective_changed()
             check_time = new_check
             generation += 1
