@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, UsageError
-from ..model.genome import random_genome
+from ..model.genome import locked_wings, random_genome
 from ..runs import load_creature_genome
 from .common import (
     SECONDS,
@@ -60,9 +60,14 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from ..sim.develop import develop
     from ..sim.flight import FlightError, fly_one
+    from ..sim.metrics import flight_metrics
 
     cfg = command_config(args, args.genome)
     genome, brain, path, steps = flight_request(args, cfg)
+    if args.lock_wings:
+        if brain is not None:
+            raise UsageError("--lock-wings holds the creature's own gait: not with --brain")
+        genome = locked_wings(genome)
     if args.record is not None and Path(args.record).suffix.lower() not in (".csv", ".npz"):
         raise UsageError(f"--record {args.record}: expected a .csv or .npz file name")
     if args.record is not None:
@@ -85,15 +90,19 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     metrics = result.metrics()
     if brain is not None:
         metrics.update(result.path_metrics())
+    metrics.update(flight_metrics(creature, flight))
     if args.json:  # the metrics are finite or None: valid JSON, never NaN
         print(json.dumps(metrics, allow_nan=False))
     else:
+        width = max(18, *map(len, metrics))
         for k, v in metrics.items():
             if isinstance(v, float):
                 v = f"{v:.4g}"
+            elif v is None:
+                v = "-"
             elif isinstance(v, list):
                 v = "[" + ", ".join(f"{x:.4g}" for x in v) + "]"
-            print(f"{k:>18}: {v}")
+            print(f"{k:>{width}}: {v}")
     return 0
 
 
@@ -146,10 +155,14 @@ def build_parser() -> argparse.ArgumentParser:
                         **examples(
                             "patagia simulate creature.json --json",
                             "patagia simulate runs/s1 --seconds 100 --set sim.speed=30 --json",
+                            "patagia simulate creature.json --seconds 100 --lock-wings",
                             "patagia simulate runs/s1 --brain runs/s2 --path course --json"))
     si.add_argument("genome", help="genome JSON file or run folder (flies its best)")
     si.add_argument("--seconds", type=SECONDS, help="flight length (default: 500 steps = 25 s)")
     si.add_argument("--no-aero", action="store_true", help="switch aerodynamics off")
+    si.add_argument("--lock-wings", action="store_true",
+                    help="hold every wing joint at its gait's mean pose (a glide with the "
+                         "gait's average shape)")
     si.add_argument("--record", metavar="FILE", help="write the flight, step by step (.csv/.npz)")
     si.add_argument("--json", action="store_true", help="print one JSON object")
     si.add_argument("--brain", help="stage-2 brain file or run folder")

@@ -248,3 +248,29 @@ def validate(g: Genome, r: GenomeRanges) -> None:
                                   f"control_points = {g.control_points}")
             for j, x in enumerate(pts):
                 _check(f"{w}.{name}[{j}]", x, -1.0, 1.0)
+
+
+# ------------------------------------------------------------- transforms
+def controller_mean(points: list[float]) -> float:
+    """The cycle mean of eq. 1's U(t) for control points `points`: each
+    segment's piecewise cosine 0.5(a+b) + 0.5(a-b)cos(phi), phi from 0 to pi,
+    averages (a+b)/2, so over the cycle the mean is that of the points."""
+    return math.fsum(points) / len(points) if points else 0.0
+
+
+def locked_wings(genome: Genome) -> Genome:
+    """`genome` with every wing joint held at its gait's mean pose: each
+    controller's control points replaced by their cycle mean (`controller_mean`),
+    so the creature glides with its gait's average shape (`simulate
+    --lock-wings`, `patagia tunnel`). Body, wings, tail and cycle unchanged."""
+    def held(points: list[float]) -> list[float]:
+        return [controller_mean(points)] * len(points)
+
+    return Genome(
+        body_radius=genome.body_radius, body_length=genome.body_length, cycle=genome.cycle,
+        control_points=genome.control_points,
+        tail=Tail(radius=genome.tail.radius, bend=genome.tail.bend, spread=genome.tail.spread),
+        segments=[WingSegment(length=s.length, lpercent=s.lpercent, psi=s.psi, theta=s.theta,
+                              psi_controller=held(s.psi_controller),
+                              theta_controller=held(s.theta_controller))
+                  for s in genome.segments])

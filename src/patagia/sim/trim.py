@@ -14,13 +14,12 @@ from ..model.genome import Genome
 from ..model.trim import Trim
 from .develop import develop
 from .flight import Flight, fly_one
+from .metrics import sound_rows, steady_glide
 
 SETTLE_SECONDS = 60.0  # the first flight, from the config's start
-TRIM_SECONDS = 100.0   # the trim flight
-STEADY_FROM = 20.0     # s: the trim flight's steady part starts here
+TRIM_SECONDS = 100.0   # the trim flight; its steady part: sim/metrics.py steady_rows
 STABLE_BANK = 30.0     # deg: the largest bank of a spirally stable glide's second half
 STABLE_HEADING = 45.0  # deg: the largest heading change over that half
-MAX_GLIDE_RATIO = 1e3  # reported for a creature that holds or gains height
 
 
 def attitude(quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -32,14 +31,9 @@ def attitude(quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return bank, heading
 
 
-def _aloft_rows(flight: Flight) -> int:
-    """Rows recorded before the flight ended (the whole recording when it did not)."""
-    return flight.sound().rows
-
-
 def _settled_speed(flight: Flight, start: float) -> float:
     """The mean airspeed over the last half of the rows flown."""
-    n = _aloft_rows(flight)
+    n = sound_rows(flight)
     v = np.linalg.norm(flight.qvel[n // 2:n, :3], axis=1)
     return float(np.mean(v)) if v.size else start
 
@@ -55,21 +49,14 @@ def measure_trim(genome: Genome, cfg: Config) -> Trim:
     at.sim.speed = max(start, 1.0)
     flight = fly_one(develop(genome, at), at, steps=max(1, round(TRIM_SECONDS / dt)))
     result = flight.result
-    n = max(_aloft_rows(flight), 2)  # a flight that ends at once: its two first rows
-    t = flight.time[:n]
-    steady = slice(min(int(np.searchsorted(t, min(STEADY_FROM, t[-1] / 2))), n - 2), n)
-    vel = flight.qvel[steady, :3]
-    speed = float(np.mean(np.linalg.norm(vel, axis=1)))
-    horizontal = float(np.mean(np.linalg.norm(vel[:, :2], axis=1)))
-    sink = float(-np.mean(vel[:, 2]))
+    glide = steady_glide(flight)
+    n = max(sound_rows(flight), 2)  # a flight that ends at once: its two first rows
     bank, heading = attitude(flight.qpos[:n, 3:7])
     half = slice(n // 2, n)
     max_bank = float(np.max(np.abs(bank[half])))
     heading_change = float(np.ptp(heading[half]))
     aloft = result.end_reason == "timeout"
-    glide = min(horizontal / sink, MAX_GLIDE_RATIO) if sink > 0 else MAX_GLIDE_RATIO
-    return Trim(speed=speed, glide_ratio=glide,
-                sink_rate=sink,
+    return Trim(speed=glide.speed, glide_ratio=glide.glide_ratio, sink_rate=glide.sink_rate,
                 spirally_stable=bool(aloft and max_bank <= STABLE_BANK
                                      and heading_change <= STABLE_HEADING),
                 time_aloft=float(result.time_aloft), seconds=float(TRIM_SECONDS),
