@@ -63,6 +63,9 @@ def _table() -> dict[str, tuple[frozenset[str], frozenset[str] | None]]:
         "render": (flight | steps, brain),
         # plot's fitness figure takes ga.population from the run's own config.toml
         "plot": (flight | steps, brain),
+        # the tunnel holds the fuselage: it reads no start (sim.speed, sim.roll_rate) but
+        # flies under every other flight key; it scores nothing (no fitness keys)
+        "tunnel": (flight - _keys("sim", "speed", "roll_rate"), None),
         "export-mjcf": (genome | _keys("servo", "omega", "zeta", "armature")
                         | _keys("sim", "substep", "gravity"), None),
         "genome random": (_keys("genome", "body_radius", "body_length", "segments",

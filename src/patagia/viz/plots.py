@@ -651,6 +651,34 @@ def write_figures(source: str, cfg: Config, out: Path, svg: bool = False,
     return [save_figure(make(), out, name, svg) for name, make in figures.items()]
 
 
+def polar_figure(results: list) -> Figure:
+    """The wind tunnel's polar (`patagia tunnel --plot`): cycle-mean lift over
+    weight, thrust (N) and pitching moment (N m) against pitch, one line per
+    speed, bars one standard deviation over the cycle; `results` are
+    sim/tunnel.py TunnelResults."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    panels = (("lift / weight", lambda r: (r.lift.mean / r.weight, r.lift.std / r.weight)),
+              ("thrust, N (negative: drag)", lambda r: (r.thrust.mean, r.thrust.std)),
+              ("pitching moment, N m (nose up)",
+               lambda r: (r.pitching_moment.mean, r.pitching_moment.std)))
+    for speed in sorted({r.speed for r in results}):
+        row = sorted((r for r in results if r.speed == speed), key=lambda r: r.pitch)
+        pitch = [r.pitch for r in row]
+        for ax, (_, value) in zip(axes, panels, strict=True):
+            mean, std = np.array([value(r) for r in row]).T
+            ax.errorbar(pitch, mean, yerr=std, marker="o", capsize=3, label=f"{speed:g} m/s")
+    for ax, (label, _) in zip(axes, panels, strict=True):
+        ax.axhline(0.0, color="0.7", lw=0.8)
+        ax.set_xlabel("pitch, deg (nose up)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(title="speed")
+    fig.suptitle("wind tunnel: cycle means (bars: std over the cycle)")
+    fig.tight_layout()
+    return fig
+
+
 def save_figure(fig: Figure, out: Path, name: str, svg: bool = False) -> Path:
     """Write `fig` as out/NAME.png (or .svg), atomically, then close it."""
     p = out / f"{name}.{'svg' if svg else 'png'}"
