@@ -200,8 +200,9 @@ def stage2_genome(tmp_path_factory):
 def stage2_run(tmp_path_factory, stage2_genome):
     """A real, tiny `patagia train` run on the left turn."""
     run = tmp_path_factory.mktemp("s2") / "run"
+    # the paper's search: a network whose every weight moves, so every output is drawn
     assert main(["train", "--creature", str(stage2_genome), "--path", "left", "--out",
-                 str(run), *TRAIN]) == 0
+                 str(run), "--preset", "paper", *TRAIN]) == 0
     return run
 
 

@@ -53,8 +53,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     (d / "g.json").write_text(GLIDER.read_text())
     done = patagia("evolve", "--out", "s1", *TINY1, cwd=d)
     assert done.returncode == 0, done.stderr
-    done = patagia("train", "--creature", "g.json", "--path", "left", "--out", "s2", *TINY2,
-                   cwd=d)
+    # the paper's GA: its checkpoint holds a population, which the damage cases edit
+    done = patagia("train", "--creature", "g.json", "--path", "left", "--out", "s2",
+                   "--preset", "paper", *TINY2, cwd=d)
     assert done.returncode == 0, done.stderr
     return {"stage1": d / "s1", "stage2": d / "s2"}
 
@@ -260,7 +261,7 @@ def test_a_stage2_run_killed_in_generation_0_resumes_to_the_same_result(
         runs, tmp_path: Path, keep_generation_0: bool, optimizer: str) -> None:
     (tmp_path / "g.json").write_text(GLIDER.read_text())
     flags = ["--creature", "g.json", "--path", "left", "--seed", "3", "--quiet",
-             "--optimizer", optimizer, "--set", "stage2.population=4",
+             "--preset", "paper", "--optimizer", optimizer, "--set", "stage2.population=4",
              "--set", "stage2.generations=2", "--set", "stage2.steps=20"]
     assert patagia("train", "--out", "ref", *flags, cwd=tmp_path).returncode == 0
     assert patagia("train", "--out", "cut", *flags, cwd=tmp_path).returncode == 0

@@ -772,8 +772,12 @@ def test_a_run_folder_from_before_ask_tell_resumes_as_it_was_started(tmp_path, c
     assert _without_seconds(_history(tmp_path / "old")) == \
         _without_seconds(_history(tmp_path / "full"))
     assert resumed["best_fitness"] == full["best_fitness"]
-    assert (tmp_path / "old" / "best.json").read_text() == \
-        (tmp_path / "full" / "best.json").read_text()
+    # the same brain; the config it carries has the old folder's [ga] section
+    old_brain, full_brain = (json.loads((tmp_path / r / "best.json").read_text())
+                             for r in ("old", "full"))
+    assert old_brain["config"]["stage2"] == full_brain["config"]["stage2"]
+    assert {k: v for k, v in old_brain.items() if k != "config"} == \
+        {k: v for k, v in full_brain.items() if k != "config"}
     if optimizer == "ga":  # and the breeding keys matter: the default ones breed another run
         other = train(_small(optimizer, 4), creature.genome, "straight",
                       str(tmp_path / "default"), seed=2, workers=2, progress=False)

@@ -193,7 +193,8 @@ def test_stage2_run_folder_flies_its_brain_on_its_training_path(tmp_path, cfg, m
         np.testing.assert_array_equal(path.waypoints,
                                       runs.trained_path(run, run_cfg).waypoints)
         assert steps == 20 and choices is None
-    zigzag = builtin("zigzag", cfg.stage2.path_glide_ratio)
+    # at the slope the run trained on (train sets it from the creature's trim)
+    zigzag = builtin("zigzag", Config.load(tmp_path / "one" / "config.toml").stage2.path_glide_ratio)
     np.testing.assert_array_equal(served[0][6].waypoints, zigzag.waypoints)
     assert served[1][6].name.startswith("random:2, generation ")
 

@@ -159,7 +159,8 @@ def tiny_runs(d: Path) -> dict[str, Path]:
     for argv in (["evolve", "--out", str(d / "s1"), *TINY1[:-1], "fitness.steps=10",
                   "--set", "ga.generations=2"],
                  ["train", "--creature", _g(d), "--path", "left", "--out", str(d / "s2"),
-                  *TINY2[:-1], "stage2.steps=10", "--set", "stage2.generations=2"]):
+                  "--preset", "paper", *TINY2[:-1], "stage2.steps=10",
+                  "--set", "stage2.generations=2"]):
         code, _, err = run_cli(argv)
         assert code == 0, err
     return {"stage1": d / "s1", "stage2": d / "s2"}

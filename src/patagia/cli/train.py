@@ -30,6 +30,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.optimizer:
         cfg.set("stage2.optimizer", args.optimizer)
         given.add("stage2.optimizer")
+        if args.optimizer == "ga" and "stage2.search" not in given:
+            cfg.set("stage2.search", "full")  # the paper's GA evolves every weight
     if args.init in STARTS:
         _named_start(cfg, args.init, given)
     check_run_folder("--out", args.out)

@@ -292,7 +292,7 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
         generation, check_time, history = 0, st.check_alpha * period, []
         phase = 0
     else:
-        phase = phase_at(r.plan, max(r.checkpoint.get("generation", 0) - 1, 0))
+        phase = _checkpoint_phase(r.checkpoint, r.plan, run.path)
         x0 = _phase_start(r.checkpoint, x0, dims, run.path)
     opt = make_optimizer(st, x0, r.seed, r.plan[phase].sigma)
     if r.checkpoint is not None:
@@ -361,6 +361,16 @@ def _phase_best(opt: Optimizer, phase: Phase) -> np.ndarray:
     if isinstance(opt, CMAES) and any(p.startswith("random:") for p in phase.paths):
         return opt.mean
     return opt.best[0]
+
+
+def _checkpoint_phase(checkpoint: dict[str, Any], plan: list[Phase], folder: Path) -> int:
+    """The phase of a checkpoint's last finished generation (its optimizer's)."""
+    generation = checkpoint.get("generation")
+    if not (isinstance(generation, int) and not isinstance(generation, bool)
+            and generation >= 0):
+        raise RunDirError(f"checkpoint in {folder}: generation {generation!r} is not a "
+                          "generation count")
+    return phase_at(plan, max(generation - 1, 0))
 
 
 def _phase_start(checkpoint: dict[str, Any], x0: np.ndarray, dims: int, folder: Path
