@@ -156,14 +156,42 @@ double patch_force(const AeroParams& p, double area, const double normal[3],
   return force_with_chord(p, area, normal, chord, vel, force);
 }
 
+namespace {
+
+// The n*n sub-triangles of a triangle cut on its barycentric grid, in the
+// order of the patches: visit(i, j, up) for the upward triangle (i,j),
+// (i+1,j), (i,j+1) and then, where it fits, the downward (i+1,j), (i,j+1),
+// (i+1,j+1) (grid point (a, b) = v0 + (a e1 + b e2) / n).
+template <class Visit>
+void for_each_subtriangle(int n, Visit visit) {
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; i + j < n; ++j) {
+      visit(i, j, true);
+      if (i + j + 1 < n) visit(i, j, false);
+    }
+  }
+}
+
+// (v1 - v0) x (v2 - v0) and its length (twice the area): a triangle below
+// 1e-14 is cut into no patches.
+double triangle_normal(const Vec3& v0, const Vec3& v1, const Vec3& v2, double nrm[3]) {
+  const double e1[3] = {v1[0] - v0[0], v1[1] - v0[1], v1[2] - v0[2]};
+  const double e2[3] = {v2[0] - v0[0], v2[1] - v0[1], v2[2] - v0[2]};
+  cross(e1, e2, nrm);
+  return std::sqrt(dot(nrm, nrm));
+}
+
+constexpr double kMinTwiceArea = 1e-14;
+
+}  // namespace
+
 void subdivide_triangle(int body, const Vec3& v0, const Vec3& v1, const Vec3& v2, int n,
                         std::vector<Patch>* out) {
   const double e1[3] = {v1[0] - v0[0], v1[1] - v0[1], v1[2] - v0[2]};
   const double e2[3] = {v2[0] - v0[0], v2[1] - v0[1], v2[2] - v0[2]};
   double nrm[3];
-  cross(e1, e2, nrm);
-  const double twice_area = std::sqrt(dot(nrm, nrm));
-  if (twice_area < 1e-14 || n < 1) return;
+  const double twice_area = triangle_normal(v0, v1, v2, nrm);
+  if (twice_area < kMinTwiceArea || n < 1) return;
   Vec3 normal{nrm[0] / twice_area, nrm[1] / twice_area, nrm[2] / twice_area};
   const double area = 0.5 * twice_area / (n * n);
   // barycentric grid: point(i, j) = v0 + (i e1 + j e2) / n
@@ -171,15 +199,88 @@ void subdivide_triangle(int body, const Vec3& v0, const Vec3& v1, const Vec3& v2
     return Vec3{v0[0] + (a * e1[0] + b * e2[0]) / n, v0[1] + (a * e1[1] + b * e2[1]) / n,
                 v0[2] + (a * e1[2] + b * e2[2]) / n};
   };
-  for (int i = 0; i < n; ++i) {
-    for (int j = 0; i + j < n; ++j) {
-      // upward triangle (i,j),(i+1,j),(i,j+1)
-      out->push_back({body, centroid(i + 1.0 / 3.0, j + 1.0 / 3.0), normal, area});
-      if (i + j + 1 < n) {  // downward triangle (i+1,j),(i,j+1),(i+1,j+1)
-        out->push_back({body, centroid(i + 2.0 / 3.0, j + 2.0 / 3.0), normal, area});
-      }
+  for_each_subtriangle(n, [&](int i, int j, bool up) {
+    const double off = up ? 1.0 / 3.0 : 2.0 / 3.0;
+    out->push_back({body, centroid(i + off, j + off), normal, area});
+  });
+}
+
+namespace {
+
+// A film triangle in the top view: vertices in the frame of the up body (x, y
+// across the view, z the height), and the signed doubled area of its shadow.
+struct Shadow {
+  double x[3], y[3], z[3];
+  double det = 0.0;
+};
+
+constexpr double kLevel = 1e-9;  // m: two films this close in height are level
+
+// Whether `g` covers the point (x, y, z) of film `f`: its shadow holds the
+// point and it lies higher there, or level and earlier (g < f).
+bool covers(const Shadow& g, size_t gi, size_t fi, double x, double y, double z) {
+  if (!(std::fabs(g.det) > kMinTwiceArea)) return false;  // seen edge-on: no shadow
+  const double dx = x - g.x[0], dy = y - g.y[0];
+  const double l1 = (dx * (g.y[2] - g.y[0]) - (g.x[2] - g.x[0]) * dy) / g.det;
+  const double l2 = ((g.x[1] - g.x[0]) * dy - dx * (g.y[1] - g.y[0])) / g.det;
+  if (l1 < 0.0 || l2 < 0.0 || l1 + l2 > 1.0) return false;
+  const double zg = g.z[0] + l1 * (g.z[1] - g.z[0]) + l2 * (g.z[2] - g.z[0]);
+  return zg > z + kLevel || (zg >= z - kLevel && gi < fi);
+}
+
+}  // namespace
+
+std::vector<double> film_exposure(const mjData* d, int up_body,
+                                  const std::vector<FilmTriangle>& films, int n) {
+  const double* up_mat = d->xmat + 9 * up_body;
+  const double* up_pos = d->xpos + 3 * up_body;
+  std::vector<Shadow> shadows(films.size());
+  for (size_t f = 0; f < films.size(); ++f) {
+    const FilmTriangle& t = films[f];
+    const double* mat = d->xmat + 9 * t.body;
+    const double* pos = d->xpos + 3 * t.body;
+    const Vec3* v[3] = {&t.v0, &t.v1, &t.v2};
+    Shadow& s = shadows[f];
+    for (int k = 0; k < 3; ++k) {
+      double w[3], rel[3], top[3];
+      rotate(mat, v[k]->data(), w);
+      for (int i = 0; i < 3; ++i) rel[i] = w[i] + pos[i] - up_pos[i];
+      rotate_t(up_mat, rel, top);
+      s.x[k] = top[0], s.y[k] = top[1], s.z[k] = top[2];
     }
+    s.det = (s.x[1] - s.x[0]) * (s.y[2] - s.y[0]) - (s.x[2] - s.x[0]) * (s.y[1] - s.y[0]);
   }
+  std::vector<double> out;
+  if (n < 1) return out;
+  const double samples = kShieldSamples * kShieldSamples;
+  for (size_t f = 0; f < films.size(); ++f) {
+    double nrm[3];
+    if (triangle_normal(films[f].v0, films[f].v1, films[f].v2, nrm) < kMinTwiceArea) continue;
+    const Shadow& s = shadows[f];
+    // a point of film f from its grid coordinates (a, b), as in subdivide_triangle
+    auto at = [&](const double* c, double a, double b) {
+      return c[0] + (a * (c[1] - c[0]) + b * (c[2] - c[0])) / n;
+    };
+    for_each_subtriangle(n, [&](int i, int j, bool up) {
+      // the patch's corners on the grid, then kShieldSamples² points inside it
+      const double ca[3] = {up ? i + 0.0 : i + 1.0, up ? i + 1.0 : i + 0.0, up ? i + 0.0 : i + 1.0};
+      const double cb[3] = {up ? j + 0.0 : j + 0.0, up ? j + 0.0 : j + 1.0, up ? j + 1.0 : j + 1.0};
+      int open = 0;
+      for_each_subtriangle(kShieldSamples, [&](int p, int q, bool inner_up) {
+        const double off = inner_up ? 1.0 / 3.0 : 2.0 / 3.0;
+        const double sa = (p + off) / kShieldSamples, sb = (q + off) / kShieldSamples;
+        const double a = ca[0] + sa * (ca[1] - ca[0]) + sb * (ca[2] - ca[0]);
+        const double b = cb[0] + sa * (cb[1] - cb[0]) + sb * (cb[2] - cb[0]);
+        const double x = at(s.x, a, b), y = at(s.y, a, b), z = at(s.z, a, b);
+        bool covered = false;
+        for (size_t g = 0; g < films.size() && !covered; ++g)
+          covered = g != f && covers(shadows[g], g, f, x, y, z);
+        open += !covered;
+      });
+      out.push_back(open / samples);
+    });
+  }
+  return out;
 }
 
 void tail_patches(const Tail& tail, const TailPose& pose, int body, std::vector<Patch>* out) {
@@ -367,7 +468,8 @@ void apply_patches(const mjModel* m, mjData* d, const AeroParams& p,
     const double w = one_exp ? e / ((1.0 + e * k) * (e + k))
                              : stall_blend(mk, alpha, p.alpha_stall);
     double force[3], torque[3];
-    stream_force(p, patch.area, sp2, patch.normal.data(), u, s.un[i], s.ux[i], alpha, w, force);
+    stream_force(p, patch.area * patch.exposed, sp2, patch.normal.data(), u, s.un[i], s.ux[i],
+                 alpha, w, force);
     cross(patch.center.data(), force, torque);  // r x F (eq. 5 writes F x r, a sign slip)
     for (int j = 0; j < 3; ++j) {
       f_sum[j] += force[j];

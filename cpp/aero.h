@@ -35,6 +35,9 @@ struct Patch {
   Vec3 center{};      // patch centre, body frame
   Vec3 normal{};      // unit normal, body frame
   double area = 0.0;  // m^2
+  // the fraction of `area` the air meets: 1, or less where film shielding
+  // (docs/model.md) finds other film above the patch; the force scales with it
+  double exposed = 1.0;
 };
 
 // Fan tail at the rear of the fuselage (DESIGN §2.2, eq. 6).
@@ -68,6 +71,24 @@ double patch_force(const AeroParams& p, double area, const double normal[3],
 // Cut triangle (v0, v1, v2) into n*n equal sub-triangles, appended to `out`.
 void subdivide_triangle(int body, const Vec3& v0, const Vec3& v1, const Vec3& v2,
                         int n, std::vector<Patch>* out);
+
+// A film triangle fixed in the frame of `body` (vertices in that frame).
+struct FilmTriangle {
+  int body = 0;
+  Vec3 v0{}, v1{}, v2{};
+};
+
+// Film shielding (docs/model.md, "Film shielding"): the exposed fraction of
+// every patch that subdivide_triangle(…, n, …) cuts from `films`, in the same
+// order, at the pose of `d` (xpos and xmat computed): the share of the patch,
+// seen from above along the z axis of `up_body` (the top view of the
+// fuselage), that no other film triangle covers. A point is covered by a
+// triangle whose top view holds it and which lies higher there, or level with
+// it (within 1e-9 m) and comes earlier in `films`, so k coincident triangles
+// count once. Each patch is sampled at kShieldSamples² points.
+constexpr int kShieldSamples = 8;
+std::vector<double> film_exposure(const mjData* d, int up_body,
+                                  const std::vector<FilmTriangle>& films, int n);
 
 // The two sub-fans of the tail for a given pose, in the fuselage frame.
 void tail_patches(const Tail& tail, const TailPose& pose, int body,

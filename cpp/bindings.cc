@@ -121,11 +121,12 @@ void check_position(const CArray& pos) {
 }
 
 nb::dict patches_dict(const std::vector<Patch>& patches) {
-  std::vector<double> centers, normals, areas, bodies;
+  std::vector<double> centers, normals, areas, exposed, bodies;
   for (const Patch& p : patches) {
     centers.insert(centers.end(), p.center.begin(), p.center.end());
     normals.insert(normals.end(), p.normal.begin(), p.normal.end());
     areas.push_back(p.area);
+    exposed.push_back(p.exposed);
     bodies.push_back(p.body);
   }
   const size_t n = patches.size();
@@ -133,6 +134,7 @@ nb::dict patches_dict(const std::vector<Patch>& patches) {
   out["center"] = to_numpy(centers, {n, 3});
   out["normal"] = to_numpy(normals, {n, 3});
   out["area"] = to_numpy(areas, {n});
+  out["exposed"] = to_numpy(exposed, {n});
   out["body"] = to_numpy(bodies, {n});
   return out;
 }
@@ -253,6 +255,7 @@ NB_MODULE(_core, m) {
       .def_rw("film_vertices", &CreatureSpec::film_vertices)
       .def_rw("film_body", &CreatureSpec::film_body)
       .def_rw("film_subdivisions", &CreatureSpec::film_subdivisions)
+      .def_rw("film_shielding", &CreatureSpec::film_shielding)
       .def_rw("act_qposadr", &CreatureSpec::act_qposadr)
       .def_rw("act_dofadr", &CreatureSpec::act_dofadr)
       .def_rw("act_amplitude", &CreatureSpec::act_amplitude)
@@ -280,7 +283,19 @@ NB_MODULE(_core, m) {
                           &out);
              return patches_dict(out);
            },
-           "bend"_a, "twist"_a, "spread"_a);
+           "bend"_a, "twist"_a, "spread"_a)
+      .def(
+          "film_exposure",
+          [](const PyCreature& c, CArray qpos) {
+            if (qpos.size() != static_cast<size_t>(c.creature.model->nq))
+              throw nb::value_error("qpos size does not match the model");
+            std::vector<double> out = film_exposure_at(c.creature, qpos.data());
+            const size_t n = out.size();
+            return to_numpy(out, {n});
+          },
+          "qpos"_a,
+          "The exposed fraction of each film patch at pose `qpos` (film shielding, "
+          "docs/model.md), whether or not this creature's forces use it.");
 
   nb::class_<NetLayout>(m, "NetLayout")
       .def(nb::init<>())

@@ -164,8 +164,16 @@ Creature make_creature(const mjModel* model, const CreatureSpec& spec) {
     throw std::invalid_argument("film_vertices must be (F, 3, 3) for F film_body entries");
   for (size_t f = 0; f < nf; ++f) {
     const double* v = spec.film_vertices.data() + 9 * f;
-    subdivide_triangle(spec.film_body[f], {v[0], v[1], v[2]}, {v[3], v[4], v[5]},
-                       {v[6], v[7], v[8]}, spec.film_subdivisions, &c.films);
+    c.film_triangles.push_back(
+        {spec.film_body[f], {v[0], v[1], v[2]}, {v[3], v[4], v[5]}, {v[6], v[7], v[8]}});
+    const FilmTriangle& t = c.film_triangles.back();
+    subdivide_triangle(t.body, t.v0, t.v1, t.v2, spec.film_subdivisions, &c.films);
+  }
+  c.film_subdivisions = spec.film_subdivisions;
+  if (spec.film_shielding) {
+    // at the rest pose, once per creature (docs/model.md, "Film shielding")
+    const std::vector<double> exposed = film_exposure_at(c, model->qpos0);
+    for (size_t k = 0; k < exposed.size(); ++k) c.films[k].exposed = exposed[k];
   }
   const size_t na = spec.act_qposadr.size();
   if (spec.act_dofadr.size() != na || spec.act_amplitude.size() != na ||
@@ -653,6 +661,21 @@ std::vector<double> aero_wrench(const Creature& c, const double* qpos, const dou
   AeroScratch scratch;
   apply_aero(m, d, params, c.films, c.tail, pose, c.fuselage, &scratch);
   return std::vector<double>(d->xfrc_applied, d->xfrc_applied + 6 * m->nbody);
+}
+
+std::vector<double> film_exposure_at(const Creature& c, const double* qpos) {
+  const mjModel* m = c.model;
+  require(all_finite(qpos, m->nq), "film_exposure: qpos must be finite numbers");
+  ErrorGuard guard;
+  std::unique_ptr<mjData, DataDeleter> data(mj_makeData(m));
+  if (!data) throw MujocoError("mj_makeData failed");
+  mju_copy(data->qpos, qpos, m->nq);
+  mj_kinematics(m, data.get());
+  std::vector<double> exposed =
+      film_exposure(data.get(), c.fuselage.body, c.film_triangles, c.film_subdivisions);
+  if (exposed.size() != c.films.size())
+    throw std::logic_error("film_exposure: one value per film patch expected");
+  return exposed;
 }
 
 std::vector<Result> run_batch(const std::vector<Job>& jobs, const EpisodeSettings& settings,

@@ -33,6 +33,8 @@ struct Creature {
   Tail tail;
   TailPose tail_pose;            // neutral pose (held in stage 1)
   std::vector<Patch> films;      // film patches, each in its child's frame
+  std::vector<FilmTriangle> film_triangles;  // what `films` was cut from
+  int film_subdivisions = 0;
   std::vector<Actuator> actuators;
   double cycle = 0.0;            // controller cycle duration D, s
   double mass = 0.0;             // total mass, kg
@@ -49,6 +51,7 @@ struct CreatureSpec {
   std::vector<double> film_vertices;     // (F, 3, 3): each triangle's vertices, child frame
   std::vector<int> film_body;            // (F,): the child body of each triangle
   int film_subdivisions = 0;             // each triangle is cut into n * n patches
+  bool film_shielding = false;           // scale each patch by its exposed fraction at rest
   std::vector<int> act_qposadr, act_dofadr;  // (A,) per actuator
   std::vector<double> act_amplitude, act_kp, act_kv, act_tau_max;  // (A,)
   std::vector<double> act_points;        // (A, Nc) control points, row-major
@@ -168,6 +171,11 @@ double bare_steps(const Creature& creature, const EpisodeSettings& settings, int
 std::vector<double> aero_wrench(const Creature& creature, const double* qpos,
                                 const double* qvel, const AeroParams& params,
                                 const TailPose& pose);
+
+// The exposed fraction of each film patch (in `films` order) with the
+// creature's model at `qpos` (film_exposure in aero.h): what film shielding
+// uses at the rest pose, and the measure of how it changes in flight.
+std::vector<double> film_exposure_at(const Creature& creature, const double* qpos);
 
 // Routes mju_user_error to a C++ exception while alive (restores on exit).
 class ErrorGuard {

@@ -354,6 +354,7 @@ def creature_spec(genome: Genome, cfg: Config, model: mujoco.MjModel, films: lis
     spec.film_vertices = np.array([f.vertices for f in films], dtype=np.float64).ravel().tolist()
     spec.film_body = [f.body for f in films]
     spec.film_subdivisions = cfg.aero.film_subdivisions
+    spec.film_shielding = cfg.aero.film_shielding
     spec.act_qposadr = model.jnt_qposadr[joints].tolist()
     spec.act_dofadr = model.jnt_dofadr[joints].tolist()
     spec.act_amplitude = np.asarray(amplitudes, dtype=np.float64).tolist()

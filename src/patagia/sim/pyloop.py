@@ -4,6 +4,7 @@ and a second, independent oracle for the C++ loop (tests/test_bench.py)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -26,13 +27,15 @@ class Patches:
     center: np.ndarray  # (P, 3) centres, body frame
     normal: np.ndarray  # (P, 3) unit normals, body frame
     area: np.ndarray    # (P,) m^2
+    exposed: np.ndarray  # (P,) the fraction of `area` the air meets (film shielding)
 
     @staticmethod
     def concat(parts: list[Patches]) -> Patches:
         return Patches(body=np.concatenate([p.body for p in parts]).astype(np.intp),
                        center=np.concatenate([p.center for p in parts]).reshape(-1, 3),
                        normal=np.concatenate([p.normal for p in parts]).reshape(-1, 3),
-                       area=np.concatenate([p.area for p in parts]))
+                       area=np.concatenate([p.area for p in parts]),
+                       exposed=np.concatenate([p.exposed for p in parts]))
 
 
 @dataclass(frozen=True)
@@ -70,14 +73,15 @@ def subdivide_triangle(body: int, v: np.ndarray, n: int) -> Patches:
     return Patches(body=np.full(k, body, dtype=np.intp),
                    center=np.array(centers).reshape(k, 3),
                    normal=np.tile(nrm / max(twice_area, 1e-300), (k, 1)),
-                   area=np.full(k, 0.5 * twice_area / max(n * n, 1)))
+                   area=np.full(k, 0.5 * twice_area / max(n * n, 1)), exposed=np.ones(k))
 
 
 def tail_patches(radius: float, vertex: np.ndarray, bend: float, twist: float, spread: float,
                  body: int) -> Patches:
     """The tail's two sub-fans (eq. 6 on each half-fan), fuselage frame."""
     if not (radius > 0.0 and spread > 0.0):
-        return Patches(np.zeros(0, np.intp), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+        return Patches(np.zeros(0, np.intp), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
+                       np.zeros(0))
     cb, sb = math.cos(bend), math.sin(bend)
     mid = np.array([-cb, 0.0, -sb])
     n0 = np.array([-sb, 0.0, cb])
@@ -88,7 +92,7 @@ def tail_patches(radius: float, vertex: np.ndarray, bend: float, twist: float, s
     centers = [vertex + r * (c * mid + sgn * s * side) for sgn in (-1, 1)]
     return Patches(body=np.full(2, body, dtype=np.intp), center=np.array(centers),
                    normal=np.tile(normal, (2, 1)),
-                   area=np.full(2, 0.25 * radius * radius * spread))
+                   area=np.full(2, 0.25 * radius * radius * spread), exposed=np.ones(2))
 
 
 def plan(creature: Creature) -> Plan:
@@ -102,6 +106,9 @@ def plan(creature: Creature) -> Plan:
         points.append(gene.theta_controller if dof == "theta" else gene.psi_controller)
     n = cfg.aero.film_subdivisions
     parts = [subdivide_triangle(f.body, np.asarray(f.vertices, float), n) for f in creature.films]
+    if cfg.aero.film_shielding:  # the core's exposed fractions (computed once, at rest)
+        films = Patches.concat(parts)
+        parts = [dataclasses.replace(films, exposed=creature.core.film_patches["exposed"])]
     parts.append(tail_patches(g.tail.radius, creature.tail_vertex, g.tail.bend, 0.0,
                               g.tail.spread, creature.fuselage_body))
     return Plan(qposadr=m.jnt_qposadr[joints].astype(np.intp),
@@ -202,7 +209,8 @@ def apply_aero(m: mujoco.MjModel, d: mujoco.MjData, p: _core.AeroParams, pl: Pla
     mats = d.xmat[pt.body].reshape(-1, 3, 3)
     center = np.einsum("pij,pj->pi", mats, pt.center) + d.xpos[pt.body]
     normal = np.einsum("pij,pj->pi", mats, pt.normal)
-    force = patch_forces(p, pt.area, normal, forward, point_velocities(m, d, pt.body, center))
+    force = patch_forces(p, pt.area * pt.exposed, normal, forward,
+                         point_velocities(m, d, pt.body, center))
     torque = np.cross(center - d.xipos[pt.body], force)  # r x F
     np.add.at(d.xfrc_applied, pt.body, np.hstack([force, torque]))
     # eqs. 7-10: linear and angular resistance of the fuselage cylinder
