@@ -207,74 +207,81 @@ void subdivide_triangle(int body, const Vec3& v0, const Vec3& v1, const Vec3& v2
 
 namespace {
 
-// A film triangle in the top view: vertices in the frame of the up body (x, y
-// across the view, z the height), and the signed doubled area of its shadow.
-struct Shadow {
-  double x[3], y[3], z[3];
-  double det = 0.0;
+// A film triangle at one pose, world frame: v0, its edges and its unit normal.
+struct Placed {
+  double v0[3], e1[3], e2[3], normal[3];
 };
 
-constexpr double kLevel = 1e-9;  // m: two films this close in height are level
+constexpr double kLevel = 1e-9;  // m: a film this close along the normal is level
 
-// Whether `g` covers the point (x, y, z) of film `f`: its shadow holds the
-// point and it lies higher there, or level and earlier (g < f).
-bool covers(const Shadow& g, size_t gi, size_t fi, double x, double y, double z) {
-  if (!(std::fabs(g.det) > kMinTwiceArea)) return false;  // seen edge-on: no shadow
-  const double dx = x - g.x[0], dy = y - g.y[0];
-  const double l1 = (dx * (g.y[2] - g.y[0]) - (g.x[2] - g.x[0]) * dy) / g.det;
-  const double l2 = ((g.x[1] - g.x[0]) * dy - dx * (g.y[1] - g.y[0])) / g.det;
-  if (l1 < 0.0 || l2 < 0.0 || l1 + l2 > 1.0) return false;
-  const double zg = g.z[0] + l1 * (g.z[1] - g.z[0]) + l2 * (g.z[2] - g.z[0]);
-  return zg > z + kLevel || (zg >= z - kLevel && gi < fi);
+// Whether film g (index gi) covers the point p of film fi, whose unit normal
+// is n: the ray p + t n meets g at t > 0, or at t = 0 (level, within kLevel)
+// with g earlier. A film seen edge-on from p (|n . normal_g| <= 1e-9) covers
+// nothing. (Moller-Trumbore ray-triangle intersection.)
+bool covers(const Placed& g, size_t gi, size_t fi, const double p[3], const double n[3]) {
+  if (!(std::fabs(dot(n, g.normal)) > 1e-9)) return false;
+  double pv[3], tv[3], qv[3];
+  cross(n, g.e2, pv);
+  const double det = dot(g.e1, pv);
+  for (int i = 0; i < 3; ++i) tv[i] = p[i] - g.v0[i];
+  const double u = dot(tv, pv) / det;
+  if (u < 0.0 || u > 1.0) return false;
+  cross(tv, g.e1, qv);
+  const double v = dot(n, qv) / det;
+  if (v < 0.0 || u + v > 1.0) return false;
+  const double t = dot(g.e2, qv) / det;
+  return t > kLevel || (t >= -kLevel && gi < fi);
 }
 
 }  // namespace
 
-std::vector<double> film_exposure(const mjData* d, int up_body,
-                                  const std::vector<FilmTriangle>& films, int n) {
-  const double* up_mat = d->xmat + 9 * up_body;
-  const double* up_pos = d->xpos + 3 * up_body;
-  std::vector<Shadow> shadows(films.size());
+std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangle>& films,
+                                  int n) {
+  std::vector<Placed> placed(films.size());
+  std::vector<bool> cut(films.size());  // cut into patches (not degenerate)
   for (size_t f = 0; f < films.size(); ++f) {
     const FilmTriangle& t = films[f];
     const double* mat = d->xmat + 9 * t.body;
     const double* pos = d->xpos + 3 * t.body;
+    double nrm[3];
+    cut[f] = triangle_normal(t.v0, t.v1, t.v2, nrm) >= kMinTwiceArea;
+    double w[3][3];
     const Vec3* v[3] = {&t.v0, &t.v1, &t.v2};
-    Shadow& s = shadows[f];
     for (int k = 0; k < 3; ++k) {
-      double w[3], rel[3], top[3];
-      rotate(mat, v[k]->data(), w);
-      for (int i = 0; i < 3; ++i) rel[i] = w[i] + pos[i] - up_pos[i];
-      rotate_t(up_mat, rel, top);
-      s.x[k] = top[0], s.y[k] = top[1], s.z[k] = top[2];
+      rotate(mat, v[k]->data(), w[k]);
+      for (int i = 0; i < 3; ++i) w[k][i] += pos[i];
     }
-    s.det = (s.x[1] - s.x[0]) * (s.y[2] - s.y[0]) - (s.x[2] - s.x[0]) * (s.y[1] - s.y[0]);
+    Placed& pl = placed[f];
+    for (int i = 0; i < 3; ++i) {
+      pl.v0[i] = w[0][i];
+      pl.e1[i] = w[1][i] - w[0][i];
+      pl.e2[i] = w[2][i] - w[0][i];
+    }
+    cross(pl.e1, pl.e2, pl.normal);
+    const double len = std::sqrt(dot(pl.normal, pl.normal));
+    for (int i = 0; i < 3; ++i) pl.normal[i] = len > 0.0 ? pl.normal[i] / len : 0.0;
   }
   std::vector<double> out;
   if (n < 1) return out;
   const double samples = kShieldSamples * kShieldSamples;
   for (size_t f = 0; f < films.size(); ++f) {
-    double nrm[3];
-    if (triangle_normal(films[f].v0, films[f].v1, films[f].v2, nrm) < kMinTwiceArea) continue;
-    const Shadow& s = shadows[f];
-    // a point of film f from its grid coordinates (a, b), as in subdivide_triangle
-    auto at = [&](const double* c, double a, double b) {
-      return c[0] + (a * (c[1] - c[0]) + b * (c[2] - c[0])) / n;
-    };
+    if (!cut[f]) continue;
+    const Placed& pf = placed[f];
     for_each_subtriangle(n, [&](int i, int j, bool up) {
-      // the patch's corners on the grid, then kShieldSamples² points inside it
+      // the patch's corners on the grid of film f, then kShieldSamples² points inside it
       const double ca[3] = {up ? i + 0.0 : i + 1.0, up ? i + 1.0 : i + 0.0, up ? i + 0.0 : i + 1.0};
       const double cb[3] = {up ? j + 0.0 : j + 0.0, up ? j + 0.0 : j + 1.0, up ? j + 1.0 : j + 1.0};
       int open = 0;
       for_each_subtriangle(kShieldSamples, [&](int p, int q, bool inner_up) {
         const double off = inner_up ? 1.0 / 3.0 : 2.0 / 3.0;
         const double sa = (p + off) / kShieldSamples, sb = (q + off) / kShieldSamples;
-        const double a = ca[0] + sa * (ca[1] - ca[0]) + sb * (ca[2] - ca[0]);
-        const double b = cb[0] + sa * (cb[1] - cb[0]) + sb * (cb[2] - cb[0]);
-        const double x = at(s.x, a, b), y = at(s.y, a, b), z = at(s.z, a, b);
+        const double a = (ca[0] + sa * (ca[1] - ca[0]) + sb * (ca[2] - ca[0])) / n;
+        const double b = (cb[0] + sa * (cb[1] - cb[0]) + sb * (cb[2] - cb[0])) / n;
+        double point[3];
+        for (int k = 0; k < 3; ++k) point[k] = pf.v0[k] + a * pf.e1[k] + b * pf.e2[k];
         bool covered = false;
         for (size_t g = 0; g < films.size() && !covered; ++g)
-          covered = g != f && covers(shadows[g], g, f, x, y, z);
+          covered = g != f && cut[g] && covers(placed[g], g, f, point, pf.normal);
         open += !covered;
       });
       out.push_back(open / samples);

@@ -80,15 +80,14 @@ struct FilmTriangle {
 
 // Film shielding (docs/model.md, "Film shielding"): the exposed fraction of
 // every patch that subdivide_triangle(…, n, …) cuts from `films`, in the same
-// order, at the pose of `d` (xpos and xmat computed): the share of the patch,
-// seen from above along the z axis of `up_body` (the top view of the
-// fuselage), that no other film triangle covers. A point is covered by a
-// triangle whose top view holds it and which lies higher there, or level with
-// it (within 1e-9 m) and comes earlier in `films`, so k coincident triangles
-// count once. Each patch is sampled at kShieldSamples² points.
+// order, at the pose of `d` (xpos and xmat computed): the share of the patch
+// from which the ray along its normal meets no other film triangle. A film
+// met at distance 0 (level, within 1e-9 m) covers only when it comes earlier
+// in `films`, so k coincident triangles count once. Each patch is sampled at
+// kShieldSamples² points.
 constexpr int kShieldSamples = 8;
-std::vector<double> film_exposure(const mjData* d, int up_body,
-                                  const std::vector<FilmTriangle>& films, int n);
+std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangle>& films,
+                                  int n);
 
 // The two sub-fans of the tail for a given pose, in the fuselage frame.
 void tail_patches(const Tail& tail, const TailPose& pose, int body,

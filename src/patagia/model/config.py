@@ -84,8 +84,8 @@ class AeroConfig:
     cd_max: float = field(default=1.2, metadata=_rng(0.0, 10.0))
     body_cd: float = field(default=1.0, metadata=_rng(0.0, 10.0))
     film_subdivisions: int = field(default=2, metadata=_rng(1, 8))
-    # scale each film patch's force by the share of it no other film covers in
-    # the top view at rest, so stacked films lift once (docs/model.md, "Film
+    # scale each film patch's force by the share of it that no other film covers
+    # along its normal at rest, so stacked films lift once (docs/model.md, "Film
     # shielding"); off: the paper's sum over every triangle
     film_shielding: bool = False
 
