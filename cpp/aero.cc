@@ -214,23 +214,21 @@ struct Placed {
 
 constexpr double kLevel = 1e-9;  // m: a film this close along the normal is level
 
-// Whether film g (index gi) covers the point p of film fi, whose unit normal
-// is n: the ray p + t n meets g at t > 0, or at t = 0 (level, within kLevel)
-// with g earlier. A film seen edge-on from p (|n . normal_g| <= 1e-9) covers
-// nothing. (Moller-Trumbore ray-triangle intersection.)
-bool covers(const Placed& g, size_t gi, size_t fi, const double p[3], const double n[3]) {
-  if (!(std::fabs(dot(n, g.normal)) > 1e-9)) return false;
+// Where the ray p + t n meets film g: t, or NaN when it misses g or sees it
+// edge-on (|n . normal_g| <= 1e-9). (Moller-Trumbore ray-triangle test.)
+double ray_meets(const Placed& g, const double p[3], const double n[3]) {
+  constexpr double kMiss = std::numeric_limits<double>::quiet_NaN();
+  if (!(std::fabs(dot(n, g.normal)) > 1e-9)) return kMiss;
   double pv[3], tv[3], qv[3];
   cross(n, g.e2, pv);
   const double det = dot(g.e1, pv);
   for (int i = 0; i < 3; ++i) tv[i] = p[i] - g.v0[i];
   const double u = dot(tv, pv) / det;
-  if (u < 0.0 || u > 1.0) return false;
+  if (u < 0.0 || u > 1.0) return kMiss;
   cross(tv, g.e1, qv);
   const double v = dot(n, qv) / det;
-  if (v < 0.0 || u + v > 1.0) return false;
-  const double t = dot(g.e2, qv) / det;
-  return t > kLevel || (t >= -kLevel && gi < fi);
+  if (v < 0.0 || u + v > 1.0) return kMiss;
+  return dot(g.e2, qv) / det;
 }
 
 }  // namespace
@@ -271,7 +269,7 @@ std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangl
       // the patch's corners on the grid of film f, then kShieldSamples² points inside it
       const double ca[3] = {up ? i + 0.0 : i + 1.0, up ? i + 1.0 : i + 0.0, up ? i + 0.0 : i + 1.0};
       const double cb[3] = {up ? j + 0.0 : j + 0.0, up ? j + 0.0 : j + 1.0, up ? j + 1.0 : j + 1.0};
-      int open = 0;
+      double open = 0.0;
       for_each_subtriangle(kShieldSamples, [&](int p, int q, bool inner_up) {
         const double off = inner_up ? 1.0 / 3.0 : 2.0 / 3.0;
         const double sa = (p + off) / kShieldSamples, sb = (q + off) / kShieldSamples;
@@ -279,10 +277,16 @@ std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangl
         const double b = (cb[0] + sa * (cb[1] - cb[0]) + sb * (cb[2] - cb[0])) / n;
         double point[3];
         for (int k = 0; k < 3; ++k) point[k] = pf.v0[k] + a * pf.e1[k] + b * pf.e2[k];
+        // covered by a film ahead along the normal; level with k others: a 1/(k+1) share
+        int level = 1;
         bool covered = false;
-        for (size_t g = 0; g < films.size() && !covered; ++g)
-          covered = g != f && cut[g] && covers(placed[g], g, f, point, pf.normal);
-        open += !covered;
+        for (size_t g = 0; g < films.size() && !covered; ++g) {
+          if (g == f || !cut[g]) continue;
+          const double t = ray_meets(placed[g], point, pf.normal);
+          covered = t > kLevel;
+          level += std::fabs(t) <= kLevel;
+        }
+        if (!covered) open += 1.0 / level;
       });
       out.push_back(open / samples);
     });

@@ -81,9 +81,10 @@ struct FilmTriangle {
 // Film shielding (docs/model.md, "Film shielding"): the exposed fraction of
 // every patch that subdivide_triangle(…, n, …) cuts from `films`, in the same
 // order, at the pose of `d` (xpos and xmat computed): the share of the patch
-// from which the ray along its normal meets no other film triangle. A film
-// met at distance 0 (level, within 1e-9 m) covers only when it comes earlier
-// in `films`, so k coincident triangles count once. Each patch is sampled at
+// from which the ray along its normal meets no other film triangle ahead.
+// Where k films lie level (the ray meets them within 1e-9 m), each keeps 1/k
+// of that point, so k coincident triangles count once, and a left and right
+// wing that overlap in one plane share it alike. Each patch is sampled at
 // kShieldSamples² points.
 constexpr int kShieldSamples = 8;
 std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangle>& films,

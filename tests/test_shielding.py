@@ -61,11 +61,25 @@ def test_two_coincident_films_lift_like_one():
         films = [LOWER] * stack
         on = _wrench(*_plate(films, shielding=True))
         off = _wrench(*_plate(films, shielding=False))
-        np.testing.assert_array_equal(on, one)  # the top one in full, the rest not at all
+        np.testing.assert_allclose(on, one, rtol=1e-12)  # level: each keeps 1/stack
         np.testing.assert_allclose(off, stack * one, rtol=1e-12)  # the paper's sum
         _, core = _plate(films, shielding=True)
-        exposed = core.film_patches["exposed"].reshape(stack, -1)
-        assert exposed[0].tolist() == [1.0] * 4 and not exposed[1:].any()
+        np.testing.assert_allclose(core.film_patches["exposed"], 1.0 / stack, rtol=1e-12)
+    # one a hair above the other: the upper lifts in full, the lower not at all
+    _, core = _plate([LOWER, _shifted(LOWER, dz=1e-6)], shielding=True)
+    assert core.film_patches["exposed"].tolist() == [0.0] * 4 + [1.0] * 4
+
+
+def test_films_overlapping_in_one_plane_share_the_overlap_alike():
+    # LOWER and its mirror image about x = 0.25 (the left and right wing of a
+    # flat creature whose wings cross): the overlap, 0.3125 m^2, counts once,
+    # half to each, whatever their order
+    mirror = [[0.5, 0.0, 0.0], [0.5, 1.0, 0.0], [-0.5, 0.0, 0.0]]
+    for films in ([LOWER, mirror], [mirror, LOWER]):
+        patches = _plate(films, shielding=True)[1].film_patches
+        exposed = (patches["area"] * patches["exposed"]).reshape(2, -1).sum(axis=1)
+        assert exposed[0] == pytest.approx(exposed[1], rel=1e-12)
+        assert exposed.sum() == pytest.approx(1.0 - 0.3125, abs=0.02)
 
 
 def test_disjoint_films_are_unchanged_bit_for_bit():
