@@ -233,8 +233,8 @@ double ray_meets(const Placed& g, const double p[3], const double n[3]) {
 
 }  // namespace
 
-std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangle>& films,
-                                  int n) {
+std::vector<double> film_exposure(const mjData* d, int mirror_body,
+                                  const std::vector<FilmTriangle>& films, int n) {
   std::vector<Placed> placed(films.size());
   std::vector<bool> cut(films.size());  // cut into patches (not degenerate)
   for (size_t f = 0; f < films.size(); ++f) {
@@ -260,6 +260,7 @@ std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangl
     for (int i = 0; i < 3; ++i) pl.normal[i] = len > 0.0 ? pl.normal[i] / len : 0.0;
   }
   std::vector<double> out;
+  std::vector<Vec3> centroids;
   if (n < 1) return out;
   const double samples = kShieldSamples * kShieldSamples;
   for (size_t f = 0; f < films.size(); ++f) {
@@ -289,7 +290,33 @@ std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangl
         if (!covered) open += 1.0 / level;
       });
       out.push_back(open / samples);
+      // the patch's centroid in the frame of mirror_body
+      double c[3], rel[3];
+      const double off = up ? 1.0 / 3.0 : 2.0 / 3.0;
+      for (int k = 0; k < 3; ++k)
+        rel[k] = pf.v0[k] + ((i + off) * pf.e1[k] + (j + off) * pf.e2[k]) / n -
+                 d->xpos[3 * mirror_body + k];
+      rotate_t(d->xmat + 9 * mirror_body, rel, c);
+      centroids.push_back({c[0], c[1], c[2]});
     });
+  }
+  // Mirror-image patches get one value, their mean: the rule is symmetric, but
+  // the two wings' coordinates round differently, and a sample on another
+  // film's edge could fall in on one side and out on the other.
+  constexpr double kSame = 1e-9;  // m
+  std::vector<bool> paired(out.size());
+  for (size_t i = 0; i < out.size(); ++i) {
+    const Vec3& a = centroids[i];
+    if (paired[i] || std::fabs(a[1]) <= kSame) continue;
+    for (size_t j = i + 1; j < out.size(); ++j) {
+      const Vec3& b = centroids[j];
+      if (paired[j] || std::fabs(a[0] - b[0]) > kSame || std::fabs(a[1] + b[1]) > kSame ||
+          std::fabs(a[2] - b[2]) > kSame)
+        continue;
+      out[i] = out[j] = 0.5 * (out[i] + out[j]);
+      paired[i] = paired[j] = true;
+      break;
+    }
   }
   return out;
 }

@@ -85,10 +85,11 @@ struct FilmTriangle {
 // Where k films lie level (the ray meets them within 1e-9 m), each keeps 1/k
 // of that point, so k coincident triangles count once, and a left and right
 // wing that overlap in one plane share it alike. Each patch is sampled at
-// kShieldSamples² points.
+// kShieldSamples² points. Two patches that are mirror images across the xz
+// plane of `mirror_body` (the fuselage) get the mean of their two values.
 constexpr int kShieldSamples = 8;
-std::vector<double> film_exposure(const mjData* d, const std::vector<FilmTriangle>& films,
-                                  int n);
+std::vector<double> film_exposure(const mjData* d, int mirror_body,
+                                  const std::vector<FilmTriangle>& films, int n);
 
 // The two sub-fans of the tail for a given pose, in the fuselage frame.
 void tail_patches(const Tail& tail, const TailPose& pose, int body,

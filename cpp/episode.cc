@@ -672,7 +672,7 @@ std::vector<double> film_exposure_at(const Creature& c, const double* qpos) {
   mju_copy(data->qpos, qpos, m->nq);
   mj_kinematics(m, data.get());
   std::vector<double> exposed =
-      film_exposure(data.get(), c.film_triangles, c.film_subdivisions);
+      film_exposure(data.get(), c.fuselage.body, c.film_triangles, c.film_subdivisions);
   if (exposed.size() != c.films.size())
     throw std::logic_error("film_exposure: one value per film patch expected");
   return exposed;

@@ -217,3 +217,16 @@ def test_off_flies_bit_for_bit_as_before_the_option():
         r = fly([develop(g, cfg)], s)[0]
         assert (r.end_reason, r.steps, r.time_aloft) == ("timeout", 200, 10.0)
         assert {k: float(getattr(r, k)).hex() for k in BEFORE[name]} == BEFORE[name], name
+
+
+def test_mirror_image_wings_are_shaded_alike():
+    # the glider's flat wings overlap in one plane, where the two sides'
+    # coordinates round differently: each left patch gets its right twin's value
+    cfg = Config()
+    cfg.aero.film_shielding = True
+    for name in ("glider", "energy_slow_seed1"):
+        c = develop(Genome.from_dict(json.loads((EXAMPLES / f"{name}.json").read_text())), cfg)
+        exposed = c.core.film_patches["exposed"]
+        left, right = np.split(exposed, 2)
+        assert sorted(left.tolist()) == sorted(right.tolist()), name
+        assert left.min() < 1.0, name
