@@ -1,5 +1,7 @@
 """Speed of the C++ episode loop against bare MuJoCo and the Python loop,
-thread scaling and batch memory, measured side by side in one run.
+thread scaling and batch memory, measured side by side in one run; and the
+loop-over-bare ratio of the random and an evolved creature (examples/
+energy_seed3.json), film shielding off and on.
 
     .venv/bin/python benchmarks/bench_core.py [--quick] [--json]
     .venv/bin/python benchmarks/bench_core.py --threads-only [--repeats 10]
@@ -38,7 +40,12 @@ def main() -> None:
         print(json.dumps(report, indent=1))
         return
     for k, v in report.items():
-        if k == "repeats":
+        if k == "creatures":
+            for name, row in v.items():
+                print(f"{name:>32}: " + "  ".join(
+                    f"{field} {x:.4g}" if isinstance(x, float) else f"{field} {x}"
+                    for field, x in row.items()))
+        elif k == "repeats":
             for i, row in enumerate(v):
                 print(f"{'repeat ' + str(i):>32}: " + "  ".join(
                     f"{name} {x:.3g}" for name, x in row.items()))

@@ -47,6 +47,16 @@ def test_bench_quick_json_prints_every_figure():
         report["full_us_per_substep"] / report["bare_us_per_substep"])
     assert report["cpp_over_python"] == pytest.approx(
         report["python_us_per_substep"] / report["full_us_per_substep"])
+    # the random and the evolved creature, film shielding off and on
+    rows = report["creatures"]
+    assert set(rows) == {"random_seed0_7", "random_seed0_7_shielded", "energy_seed3",
+                         "energy_seed3_shielded"}
+    assert rows["energy_seed3"]["bodies"] == 21 and rows["random_seed0_7"]["bodies"] == 15
+    for name, row in rows.items():
+        assert row["film_shielding"] == name.endswith("_shielded")
+        assert row["ends"] == "timeout", name
+        assert row["full_over_bare"] == pytest.approx(
+            row["full_us_per_substep"] / row["bare_us_per_substep"]), name
 
 
 def test_pyloop_patches_equal_the_cores(creatures):

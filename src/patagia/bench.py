@@ -12,13 +12,14 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from . import _core
 from .model.config import Config
-from .model.genome import random_genome
+from .model.genome import Genome, random_genome
 from .sim import pyloop
 from .sim.develop import Creature, develop
 from .sim.episode import episode_settings, fly
@@ -26,6 +27,9 @@ from .sim.episode import episode_settings, fly
 # The representative creature: 7 segments a wing, 15 bodies, 28 servos.
 GENOME_SEED = 0
 SEGMENTS = 7
+# An evolved creature beside it: 10 segments a wing (the most the genome
+# allows), 21 bodies, 40 servos, bred by stage 1 with the energy term.
+EVOLVED = Path(__file__).resolve().parents[2] / "examples" / "energy_seed3.json"
 # Bench flights start this high so that every one lasts its full length
 # (the cost per substep does not depend on altitude; no contacts).
 ALTITUDE = 1.0e5
@@ -63,6 +67,45 @@ def bench_config() -> Config:
 def representative(cfg: Config) -> Creature:
     return develop(random_genome(np.random.default_rng(GENOME_SEED), cfg.genome,
                                  segments=SEGMENTS), cfg)
+
+
+def evolved(cfg: Config) -> Creature:
+    return develop(Genome.from_dict(json.loads(EVOLVED.read_text())), cfg)
+
+
+def loop_over_bare(creature: Creature, cfg: Config, steps: int, bare_substeps: int,
+                   repeats: int) -> dict[str, object]:
+    """The headline ratio for one creature: the whole C++ episode loop against
+    bare mj_step replaying that episode's own ctrl and xfrc_applied
+    (`_core.bare_steps`), per substep, best of interleaved repeats (wall clock)."""
+    settings = episode_settings(cfg, steps=steps)
+    ended = fly([creature], settings)[0].end_reason
+    n = steps * cfg.sim.substeps
+    bare, full = [], []
+    for _ in range(repeats):
+        bare.append(_core.bare_steps(creature.core, settings, bare_substeps) / bare_substeps)
+        full.append(_timed(lambda: fly([creature], settings))[0] / n)
+    m = creature.model
+    return {"bodies": m.nbody - 1, "servos": m.nu,
+            "aero_patches": len(creature.core.film_patches["area"]) + 2,
+            "film_shielding": cfg.aero.film_shielding, "ends": ended,
+            "bare_us_per_substep": min(bare) * 1e6, "full_us_per_substep": min(full) * 1e6,
+            "full_over_bare": min(full) / min(bare)}
+
+
+def creatures_loop_over_bare(sz: Sizes) -> dict[str, dict[str, object]]:
+    """loop_over_bare of the random and the evolved creature, film shielding
+    off (the default physics) and on."""
+    out: dict[str, dict[str, object]] = {}
+    for name, make in ((f"random_seed{GENOME_SEED}_{SEGMENTS}", representative),
+                       ("energy_seed3", evolved)):
+        for shielding in (False, True):
+            cfg = bench_config()
+            cfg.aero.film_shielding = shielding
+            key = name + ("_shielded" if shielding else "")
+            out[key] = loop_over_bare(make(cfg), cfg, sz.full_steps, sz.bare_substeps,
+                                      sz.repeats)
+    return out
 
 
 def _timed(fn: Callable[[], object], process: bool = False) -> tuple[float, float]:
@@ -306,6 +349,7 @@ def run_bench(quick: bool = False) -> dict[str, object]:
         "episodes_per_second": sz.batch / threads["best_2_threads_s"] * sz.batch_steps
         / full_length,
     }
+    report["creatures"] = creatures_loop_over_bare(sz)
     report.update(_memory(sz.memory_steps))
     report["memory_batch"] = f"200 random genomes developed and flown for {sz.memory_steps} " \
                              "steps on 2 threads, in a fresh process (RSS growth)"
