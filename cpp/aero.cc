@@ -156,14 +156,42 @@ double patch_force(const AeroParams& p, double area, const double normal[3],
   return force_with_chord(p, area, normal, chord, vel, force);
 }
 
+namespace {
+
+// The n*n sub-triangles of a triangle cut on its barycentric grid, in the
+// order of the patches: visit(i, j, up) for the upward triangle (i,j),
+// (i+1,j), (i,j+1) and then, where it fits, the downward (i+1,j), (i,j+1),
+// (i+1,j+1) (grid point (a, b) = v0 + (a e1 + b e2) / n).
+template <class Visit>
+void for_each_subtriangle(int n, Visit visit) {
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; i + j < n; ++j) {
+      visit(i, j, true);
+      if (i + j + 1 < n) visit(i, j, false);
+    }
+  }
+}
+
+// (v1 - v0) x (v2 - v0) and its length (twice the area): a triangle below
+// 1e-14 is cut into no patches.
+double triangle_normal(const Vec3& v0, const Vec3& v1, const Vec3& v2, double nrm[3]) {
+  const double e1[3] = {v1[0] - v0[0], v1[1] - v0[1], v1[2] - v0[2]};
+  const double e2[3] = {v2[0] - v0[0], v2[1] - v0[1], v2[2] - v0[2]};
+  cross(e1, e2, nrm);
+  return std::sqrt(dot(nrm, nrm));
+}
+
+constexpr double kMinTwiceArea = 1e-14;
+
+}  // namespace
+
 void subdivide_triangle(int body, const Vec3& v0, const Vec3& v1, const Vec3& v2, int n,
                         std::vector<Patch>* out) {
   const double e1[3] = {v1[0] - v0[0], v1[1] - v0[1], v1[2] - v0[2]};
   const double e2[3] = {v2[0] - v0[0], v2[1] - v0[1], v2[2] - v0[2]};
   double nrm[3];
-  cross(e1, e2, nrm);
-  const double twice_area = std::sqrt(dot(nrm, nrm));
-  if (twice_area < 1e-14 || n < 1) return;
+  const double twice_area = triangle_normal(v0, v1, v2, nrm);
+  if (twice_area < kMinTwiceArea || n < 1) return;
   Vec3 normal{nrm[0] / twice_area, nrm[1] / twice_area, nrm[2] / twice_area};
   const double area = 0.5 * twice_area / (n * n);
   // barycentric grid: point(i, j) = v0 + (i e1 + j e2) / n
@@ -171,15 +199,126 @@ void subdivide_triangle(int body, const Vec3& v0, const Vec3& v1, const Vec3& v2
     return Vec3{v0[0] + (a * e1[0] + b * e2[0]) / n, v0[1] + (a * e1[1] + b * e2[1]) / n,
                 v0[2] + (a * e1[2] + b * e2[2]) / n};
   };
-  for (int i = 0; i < n; ++i) {
-    for (int j = 0; i + j < n; ++j) {
-      // upward triangle (i,j),(i+1,j),(i,j+1)
-      out->push_back({body, centroid(i + 1.0 / 3.0, j + 1.0 / 3.0), normal, area});
-      if (i + j + 1 < n) {  // downward triangle (i+1,j),(i,j+1),(i+1,j+1)
-        out->push_back({body, centroid(i + 2.0 / 3.0, j + 2.0 / 3.0), normal, area});
-      }
+  for_each_subtriangle(n, [&](int i, int j, bool up) {
+    const double off = up ? 1.0 / 3.0 : 2.0 / 3.0;
+    out->push_back({body, centroid(i + off, j + off), normal, area});
+  });
+}
+
+namespace {
+
+// A film triangle at one pose, world frame: v0, its edges and its unit normal.
+struct Placed {
+  double v0[3], e1[3], e2[3], normal[3];
+};
+
+constexpr double kLevel = 1e-9;  // m: a film this close along the normal is level
+
+// Where the ray p + t n meets film g: t, or NaN when it misses g or sees it
+// edge-on (|n . normal_g| <= 1e-9). (Moller-Trumbore ray-triangle test.)
+double ray_meets(const Placed& g, const double p[3], const double n[3]) {
+  constexpr double kMiss = std::numeric_limits<double>::quiet_NaN();
+  if (!(std::fabs(dot(n, g.normal)) > 1e-9)) return kMiss;
+  double pv[3], tv[3], qv[3];
+  cross(n, g.e2, pv);
+  const double det = dot(g.e1, pv);
+  for (int i = 0; i < 3; ++i) tv[i] = p[i] - g.v0[i];
+  const double u = dot(tv, pv) / det;
+  if (u < 0.0 || u > 1.0) return kMiss;
+  cross(tv, g.e1, qv);
+  const double v = dot(n, qv) / det;
+  if (v < 0.0 || u + v > 1.0) return kMiss;
+  return dot(g.e2, qv) / det;
+}
+
+}  // namespace
+
+std::vector<double> film_exposure(const mjData* d, int mirror_body,
+                                  const std::vector<FilmTriangle>& films, int n) {
+  std::vector<Placed> placed(films.size());
+  std::vector<bool> cut(films.size());  // cut into patches (not degenerate)
+  for (size_t f = 0; f < films.size(); ++f) {
+    const FilmTriangle& t = films[f];
+    const double* mat = d->xmat + 9 * t.body;
+    const double* pos = d->xpos + 3 * t.body;
+    double nrm[3];
+    cut[f] = triangle_normal(t.v0, t.v1, t.v2, nrm) >= kMinTwiceArea;
+    double w[3][3];
+    const Vec3* v[3] = {&t.v0, &t.v1, &t.v2};
+    for (int k = 0; k < 3; ++k) {
+      rotate(mat, v[k]->data(), w[k]);
+      for (int i = 0; i < 3; ++i) w[k][i] += pos[i];
+    }
+    Placed& pl = placed[f];
+    for (int i = 0; i < 3; ++i) {
+      pl.v0[i] = w[0][i];
+      pl.e1[i] = w[1][i] - w[0][i];
+      pl.e2[i] = w[2][i] - w[0][i];
+    }
+    cross(pl.e1, pl.e2, pl.normal);
+    const double len = std::sqrt(dot(pl.normal, pl.normal));
+    for (int i = 0; i < 3; ++i) pl.normal[i] = len > 0.0 ? pl.normal[i] / len : 0.0;
+  }
+  std::vector<double> out;
+  std::vector<Vec3> centroids;
+  if (n < 1) return out;
+  const double samples = kShieldSamples * kShieldSamples;
+  for (size_t f = 0; f < films.size(); ++f) {
+    if (!cut[f]) continue;
+    const Placed& pf = placed[f];
+    for_each_subtriangle(n, [&](int i, int j, bool up) {
+      // the patch's corners on the grid of film f, then kShieldSamples² points inside it
+      const double ca[3] = {up ? i + 0.0 : i + 1.0, up ? i + 1.0 : i + 0.0, up ? i + 0.0 : i + 1.0};
+      const double cb[3] = {up ? j + 0.0 : j + 0.0, up ? j + 0.0 : j + 1.0, up ? j + 1.0 : j + 1.0};
+      double open = 0.0;
+      for_each_subtriangle(kShieldSamples, [&](int p, int q, bool inner_up) {
+        const double off = inner_up ? 1.0 / 3.0 : 2.0 / 3.0;
+        const double sa = (p + off) / kShieldSamples, sb = (q + off) / kShieldSamples;
+        const double a = (ca[0] + sa * (ca[1] - ca[0]) + sb * (ca[2] - ca[0])) / n;
+        const double b = (cb[0] + sa * (cb[1] - cb[0]) + sb * (cb[2] - cb[0])) / n;
+        double point[3];
+        for (int k = 0; k < 3; ++k) point[k] = pf.v0[k] + a * pf.e1[k] + b * pf.e2[k];
+        // covered by a film ahead along the normal; level with k others: a 1/(k+1) share
+        int level = 1;
+        bool covered = false;
+        for (size_t g = 0; g < films.size() && !covered; ++g) {
+          if (g == f || !cut[g]) continue;
+          const double t = ray_meets(placed[g], point, pf.normal);
+          covered = t > kLevel;
+          level += std::fabs(t) <= kLevel;
+        }
+        if (!covered) open += 1.0 / level;
+      });
+      out.push_back(open / samples);
+      // the patch's centroid in the frame of mirror_body
+      double c[3], rel[3];
+      const double off = up ? 1.0 / 3.0 : 2.0 / 3.0;
+      for (int k = 0; k < 3; ++k)
+        rel[k] = pf.v0[k] + ((i + off) * pf.e1[k] + (j + off) * pf.e2[k]) / n -
+                 d->xpos[3 * mirror_body + k];
+      rotate_t(d->xmat + 9 * mirror_body, rel, c);
+      centroids.push_back({c[0], c[1], c[2]});
+    });
+  }
+  // Mirror-image patches get one value, their mean: the rule is symmetric, but
+  // the two wings' coordinates round differently, and a sample on another
+  // film's edge could fall in on one side and out on the other.
+  constexpr double kSame = 1e-9;  // m
+  std::vector<bool> paired(out.size());
+  for (size_t i = 0; i < out.size(); ++i) {
+    const Vec3& a = centroids[i];
+    if (paired[i] || std::fabs(a[1]) <= kSame) continue;
+    for (size_t j = i + 1; j < out.size(); ++j) {
+      const Vec3& b = centroids[j];
+      if (paired[j] || std::fabs(a[0] - b[0]) > kSame || std::fabs(a[1] + b[1]) > kSame ||
+          std::fabs(a[2] - b[2]) > kSame)
+        continue;
+      out[i] = out[j] = 0.5 * (out[i] + out[j]);
+      paired[i] = paired[j] = true;
+      break;
     }
   }
+  return out;
 }
 
 void tail_patches(const Tail& tail, const TailPose& pose, int body, std::vector<Patch>* out) {
@@ -367,7 +506,8 @@ void apply_patches(const mjModel* m, mjData* d, const AeroParams& p,
     const double w = one_exp ? e / ((1.0 + e * k) * (e + k))
                              : stall_blend(mk, alpha, p.alpha_stall);
     double force[3], torque[3];
-    stream_force(p, patch.area, sp2, patch.normal.data(), u, s.un[i], s.ux[i], alpha, w, force);
+    stream_force(p, patch.area * patch.exposed, sp2, patch.normal.data(), u, s.un[i], s.ux[i],
+                 alpha, w, force);
     cross(patch.center.data(), force, torque);  // r x F (eq. 5 writes F x r, a sign slip)
     for (int j = 0; j < 3; ++j) {
       f_sum[j] += force[j];
