@@ -44,29 +44,24 @@ def test_example_brains_load_and_belong_to_an_example_genome(name):
     assert brain.genome.to_dict() in genomes
 
 
-# The course brains kept in examples/, flown with the settings examples/README.md
-# gives: (creature, brain, start speed, target time, mean distance recorded there).
+# The course brain kept in examples/, made by `patagia train` (examples/README.md):
+# (creature, brain, mean distance recorded there and in benchmarks/RESULTS.md).
 EXAMPLE_COURSE_BRAINS = [
-    ("energy_roll_seed1.json", "energy_roll_seed1_course_brain.json", 34.0, 5.0, 19.0),
-    ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", 26.5, 3.25, 9.8),
+    ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", 13.3),
 ]
 
 
-@pytest.mark.parametrize("creature,brain,speed,target_time,recorded", EXAMPLE_COURSE_BRAINS)
-def test_example_course_brains_fly_the_course_as_recorded(creature, brain, speed, target_time,
-                                                          recorded):
-    """The documented `simulate` command of each example course brain still
-    completes the course within 1 m of the mean distance examples/README.md and
-    benchmarks/RESULTS.md give (on this machine: to the digit). A change to the
-    physics or the brain that breaks the flight fails here: train the brain again
-    and record the new figure. The 1 m allow for another CPU's libm (docs/model.md,
-    "Reproducibility")."""
+@pytest.mark.parametrize("creature,brain,recorded", EXAMPLE_COURSE_BRAINS)
+def test_example_course_brains_fly_the_course_as_recorded(creature, brain, recorded):
+    """The documented `simulate` command of each example course brain (no --set:
+    the brain carries the config it was trained with) still completes the course
+    within 1 m of the mean distance examples/README.md and benchmarks/RESULTS.md
+    give (on this machine: to the digit). A change to the physics or the brain
+    that breaks the flight fails here: train the brain again and record the new
+    figure. The 1 m allow for another CPU's libm (docs/model.md, "Reproducibility")."""
     done = subprocess.run(
         [sys.executable, "-m", "patagia.cli", "simulate", str(EXAMPLES / creature),
-         "--brain", str(EXAMPLES / brain), "--path", "course", "--seconds", "120", "--json",
-         "--set", "stage2.gyro=gravity", "--set", "stage2.hidden_ratio=0.14",
-         "--set", f"sim.speed={speed:g}", "--set", "stage2.path_glide_ratio=5",
-         "--set", f"stage2.target_time={target_time:g}"],
+         "--brain", str(EXAMPLES / brain), "--path", "course", "--json"],
         capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     m = json.loads(done.stdout)

@@ -2,7 +2,9 @@
 package was re-laid-out (tests/data, made by the commands below at 98a187b on
 the 2-core AMD EPYC): a redesign changes where code lives, not what it computes.
 A change meant to alter the physics or the search records these again. The
-runs were recorded with the defaults of then, Table 1: `--preset paper` now."""
+runs were recorded with the defaults of then, Table 1: `--preset paper` now.
+The slow creature's course brain was replaced on 2026-12-18 by the one `patagia
+train` makes (examples/README.md); its three flights were recorded then."""
 
 from __future__ import annotations
 
@@ -17,28 +19,17 @@ from patagia import cli
 ROOT = Path(__file__).parent.parent
 DATA = Path(__file__).parent / "data"
 EX = ROOT / "examples"
-SLOW = ["--set", "stage2.gyro=gravity", "--set", "stage2.hidden_ratio=0.14",
-        "--set", "sim.speed=26.5", "--set", "stage2.path_glide_ratio=5",
-        "--set", "stage2.target_time=3.25"]
-ROLL = ["--set", "stage2.gyro=gravity", "--set", "stage2.hidden_ratio=0.14",
-        "--set", "sim.speed=34", "--set", "stage2.path_glide_ratio=5",
-        "--set", "stage2.target_time=5"]
 GENOMES = ["glider", "glider_aileron", "energy_seed3", "energy_roll_seed1", "energy_slow_seed1"]
 
 FLIGHTS = {f"{g}.json": [str(EX / f"{g}.json")] for g in GENOMES}
 FLIGHTS |= {f"{g}_100s.json": [str(EX / f"{g}.json"), "--seconds", "100"] for g in GENOMES}
-ROLL_BRAIN = [str(EX / "energy_roll_seed1.json"), "--brain",
-              str(EX / "energy_roll_seed1_course_brain.json")]
+# the slow creature's course brain, made by `patagia train` (examples/README.md): it
+# carries its config, so it flies as trained with no --set
 SLOW_BRAIN = [str(EX / "energy_slow_seed1.json"), "--brain",
               str(EX / "energy_slow_seed1_course_brain.json")]
-FLIGHTS |= {
-    "energy_roll_seed1_course_brain.json": [*ROLL_BRAIN, "--path", "course", "--seconds", "120",
-                                          *ROLL],
-    "energy_slow_seed1_course_brain.json": [*SLOW_BRAIN, "--path", "course", "--seconds", "120",
-                                          *SLOW],
-}
+FLIGHTS |= {"energy_slow_seed1_course_brain.json": [*SLOW_BRAIN, "--path", "course"]}
 FLIGHTS |= {f"energy_slow_seed1_course_brain_{p}.json": [*SLOW_BRAIN, "--path", p, "--seconds",
-                                                       "60", *SLOW]
+                                                       "60"]
             for p in ("left", "zigzag")}
 
 
