@@ -39,8 +39,9 @@ def run_one(out: Path, variant: str, seed: int, population: int, generations: in
     if (run / "checkpoint.json").exists():  # a run stopped part-way: go on from there
         patagia("evolve", "--out", str(run), "--workers", str(workers), "--resume")
     else:
+        # Table 1 underneath (the rows of RESULTS.md were bred before evolve had a preset)
         patagia("evolve", "--out", str(run), "--seed", str(seed), "--workers", str(workers),
-                "--overwrite", "--set", f"ga.population={population}",
+                "--overwrite", "--preset", "paper", "--set", f"ga.population={population}",
                 "--set", f"ga.generations={generations}", "--set", f"fitness.steps={steps}",
                 *VARIANTS[variant])
     with open(run / "history.csv") as f:

@@ -47,7 +47,10 @@ def train(run: Path, creature: str, path_args: list[str], optimizer: str, seed: 
           population: int, generations: int, steps: int, workers: int,
           extra: list[str]) -> float:
     t0 = time.time()
+    # the paper's GA and CMA-ES over the whole network (Table 1 underneath: the
+    # rows of RESULTS.md were trained before train had a preset)
     patagia("train", "--creature", creature, *path_args, "--optimizer", optimizer,
+            "--preset", "paper",
             "--seed", str(seed), "--workers", str(workers), "--out", str(run), "--overwrite",
             "--quiet", "--set", f"stage2.population={population}",
             "--set", f"stage2.generations={generations}", "--set", f"stage2.steps={steps}",

@@ -24,7 +24,7 @@ def test_demo_runs_end_to_end_with_a_tiny_budget(tmp_path):
         assert (out / f).stat().st_size > 0, f
     # its tiny budget breeds no path follower, and it says so before showing the shipped one
     assert "bred no glider" in p.stdout or "not yet a path follower" in p.stdout
-    assert "examples/energy_slow_seed1_course_brain.json" in p.stdout
+    assert "examples/default_seed12_course_brain.json" in p.stdout
     strip = iio.imread(out / "media" / "strip.png")
     assert strip.ndim == 3 and np.std(strip) > 5  # a picture, not a blank
     # a second demo into the same folder is refused, nothing overwritten

@@ -4,7 +4,8 @@ the 2-core AMD EPYC): a redesign changes where code lives, not what it computes.
 A change meant to alter the physics or the search records these again. The
 runs were recorded with the defaults of then, Table 1: `--preset paper` now.
 The slow creature's course brain was replaced on 2026-12-18 by the one `patagia
-train` makes (examples/README.md); its three flights were recorded then."""
+train` makes (examples/README.md); its three flights were recorded then, as were
+those of default_seed12 (bred and trained by the plain commands)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ from patagia import cli
 ROOT = Path(__file__).parent.parent
 DATA = Path(__file__).parent / "data"
 EX = ROOT / "examples"
-GENOMES = ["glider", "glider_aileron", "energy_seed3", "energy_roll_seed1", "energy_slow_seed1"]
+GENOMES = ["glider", "glider_aileron", "energy_seed3", "energy_roll_seed1", "energy_slow_seed1",
+           "default_seed12"]
 
 FLIGHTS = {f"{g}.json": [str(EX / f"{g}.json")] for g in GENOMES}
 FLIGHTS |= {f"{g}_100s.json": [str(EX / f"{g}.json"), "--seconds", "100"] for g in GENOMES}
@@ -31,6 +33,9 @@ FLIGHTS |= {"energy_slow_seed1_course_brain.json": [*SLOW_BRAIN, "--path", "cour
 FLIGHTS |= {f"energy_slow_seed1_course_brain_{p}.json": [*SLOW_BRAIN, "--path", p, "--seconds",
                                                        "60"]
             for p in ("left", "zigzag")}
+FLIGHTS |= {"default_seed12_course_brain.json": [
+    str(EX / "default_seed12.json"), "--brain", str(EX / "default_seed12_course_brain.json"),
+    "--path", "course"]}
 
 
 @pytest.mark.parametrize("name", sorted(FLIGHTS))

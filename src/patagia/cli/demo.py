@@ -24,7 +24,8 @@ OWN_PATH = "left"  # the demo's own stage 2: one turn, which a small search can 
 FOLLOWED = 0.95  # completion of a path that counts as following it
 # the shipped creature and brain the demo shows where its budget bred no follower
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
-SHIPPED = ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", "course")
+# (bred by the plain `patagia evolve --seed 12`, trained by the plain `patagia train`)
+SHIPPED = ("default_seed12.json", "default_seed12_course_brain.json", "course")
 
 
 def _run(argv: list[str]) -> None:
