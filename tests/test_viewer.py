@@ -194,7 +194,8 @@ def test_stage2_run_folder_flies_its_brain_on_its_training_path(tmp_path, cfg, m
                                       runs.trained_path(run, run_cfg).waypoints)
         assert steps == 20 and choices is None
     # at the slope the run trained on (train sets it from the creature's trim)
-    zigzag = builtin("zigzag", Config.load(tmp_path / "one" / "config.toml").stage2.path_glide_ratio)
+    slope = Config.load(tmp_path / "one" / "config.toml").stage2.path_glide_ratio
+    zigzag = builtin("zigzag", slope)
     np.testing.assert_array_equal(served[0][6].waypoints, zigzag.waypoints)
     assert served[1][6].name.startswith("random:2, generation ")
 
