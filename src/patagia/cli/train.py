@@ -30,10 +30,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.optimizer:
         cfg.set("stage2.optimizer", args.optimizer)
         given.add("stage2.optimizer")
-        if args.optimizer == "ga" and "stage2.search" not in given:
-            cfg.set("stage2.search", "full")  # the paper's GA evolves every weight
     if args.init in STARTS:
-        _named_start(cfg, args.init, given)
+        cfg.set("stage2.init", args.init)
+        if args.init == "zero" and "stage2.optimizer" not in given:
+            cfg.set("stage2.optimizer", "ga")  # the paper's start is the paper's search
+    if (args.optimizer == "ga" or args.init == "zero") and "stage2.search" not in given:
+        cfg.set("stage2.search", "full")  # the paper's GA evolves every weight
+    if args.init in STARTS:
+        cfg.validate()
     check_run_folder("--out", args.out)
     if args.resume and (args.config or args.init):
         raise UsageError("--resume continues with the run's saved config.toml: drop "
@@ -83,18 +87,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     print(f"best path fitness {summary['best_fitness']:.6g} after {summary['generations']} "
           f"generations -> {args.out}/best.json")
     return 0
-
-
-def _named_start(cfg: Config, start: str, given: set[str]) -> None:
-    """--init zero (the paper's start: the zero network, every weight searched by
-    the paper's GA where the command line does not say otherwise) or
-    --init structured."""
-    cfg.set("stage2.init", start)
-    if start == "zero":
-        for key, value in (("stage2.search", "full"), ("stage2.optimizer", "ga")):
-            if key not in given:
-                cfg.set(key, value)
-    cfg.validate()
 
 
 def register_cli(sub, common) -> None:
