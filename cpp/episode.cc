@@ -302,6 +302,12 @@ class Flight {
     set_start_state(m_, d_, s_);
     mj_forward(m_, d_);
     targets_.assign(nu_, 0.0);
+    servo_.assign(nu_, ServoStep());
+    for (int j = 0; j < nu_; ++j) {
+      const int i = c_.actuators[j].dofadr;
+      servo_[j].m_adr = m_->M_rowadr[i] + m_->M_rownnz[i] - 1;  // diagonal of d->M
+      servo_[j].kv_step = -m_->actuator_biasprm[j * mjNBIAS + 2];
+    }
     tail_pose_ = c_.tail_pose;
     held_.assign(2 * nu_, 0.0);
     cycle_ = c_.cycle;
@@ -385,10 +391,10 @@ class Flight {
   // and the servo controls, with the torque limit inside the control law.
   void servo_controls() {
     const double tau_cycle = time_ - cycle_start_;
+    const double dt = m_->opt.timestep;
     // every controller shares the cycle and the number of control points:
     // find the cycle point once, per servo only where a phase warps time
     const CyclePoint shared = cycle_point(n_points_, cycle_, tau_cycle);
-    double power = power_sum_;
     for (int j = 0; j < nu_; ++j) {
       const Actuator& a = c_.actuators[j];
       const double q = d_->qpos[a.qposadr], qd = d_->qvel[a.dofadr];
@@ -397,13 +403,120 @@ class Flight {
           : cycle_point(n_points_, cycle_, time_warp(tau_cycle, phase, cycle_));
       const double u = controller_at(a.points.data(), n_points_, at);
       targets_[j] = (1.0 + scale) * a.amplitude * u;
-      // move the target so the PD law of the position servo yields exactly
-      // the clipped torque
-      const double tau = std::clamp(a.kp * (targets_[j] - q) - a.kv * qd, -a.tau_max, a.tau_max);
-      d_->ctrl[j] = q + (tau + a.kv * qd) / a.kp;
-      power += std::max(0.0, tau * qd);
+      // the PD law at the step's end, q' = q + dt q̇' (docs/model.md,
+      // "Servos"), is law - slope * (q̇' - q̇)
+      ServoStep& sv = servo_[j];
+      sv.qd = qd;
+      sv.law = a.kp * (targets_[j] - q - dt * qd) - a.kv * qd;
+      sv.slope = a.kv + dt * a.kp;
+      sv.command = std::clamp(sv.law, -a.tau_max, a.tau_max);
+      // move the target so MuJoCo's position servo (damping kv_step) yields
+      // exactly the clipped torque
+      d_->ctrl[j] = q + (sv.command + sv.kv_step * qd) / a.kp;
     }
-    power_sum_ = power;
+  }
+
+  // After the physics step: each servo's torque and the positive work it did
+  // (docs/model.md, "Servo power"). MuJoCo's implicitfast step damps each
+  // servo with its velocity gain kv_step, the law's slope (develop.py sets
+  // it), and so solves the law at the step's end for a servo inside its
+  // torque limit. A clamped servo's torque is τmax whatever its speed, but
+  // the step damped it all the same: an extra inertia dt·slope, 2.2× the
+  // servo's own at 0.005 s, that robbed saturated strokes of their torque
+  // and made power and flight change with the substep. Where a servo's law
+  // is clamped at the start or the end of the step, one Newton step takes
+  // that damping off (servo_newton_step).
+  void servo_torques() {
+    if (diverged(d_)) return;  // a blow-up: the flight ends on it
+    const double dt = m_->opt.timestep;
+    bool exact = true;
+    for (int j = 0; j < nu_; ++j) {
+      const Actuator& a = c_.actuators[j];
+      ServoStep& sv = servo_[j];
+      sv.dv = d_->qvel[a.dofadr] - sv.qd;
+      const double law = sv.law - sv.slope * sv.dv;
+      sv.torque = std::clamp(law, -a.tau_max, a.tau_max);
+      sv.inside = law > -a.tau_max && law < a.tau_max;
+      // the impulse of the clamped law at the end less what the step applied
+      sv.residual = dt * (sv.torque - (sv.command - sv.kv_step * sv.dv));
+      exact = exact && std::fabs(sv.residual) <= kResidual * dt * a.tau_max;
+    }
+    if (!exact) servo_newton_step(dt);
+    // positive work per substep: the servo's torque, its law clamped at the
+    // step's end, times the joint's velocity over the step (q' = q + dt q̇')
+    for (int j = 0; j < nu_; ++j)
+      power_sum_ += std::max(0.0, servo_[j].torque * d_->qvel[c_.actuators[j].dofadr]);
+  }
+
+  // The substep's velocity change Δv solves M Δv = dt (f + τ(Δv)), with f
+  // the step's other forces (held, as the implicit step holds them) and τ
+  // the laws clamped at the end: the minimum of a convex function whose
+  // gradient is -r, the residual, which lives on the servos' dofs. One Newton
+  // step from MuJoCo's Δv, with M + dt·slope on the servos inside their limit
+  // and an exact line search, leaves a median 0 and a 90th percentile of a
+  // third of r (more steps cost a factorization each; docs/model.md). d->M
+  // and d->qLD are the start state's, made anew by the next mj_step1; the
+  // diagonal is put back.
+  void servo_newton_step(double dt) {
+    const int nv = m_->nv;
+    rhs_.assign(nv, 0.0);
+    direction_.resize(nv);
+    for (int j = 0; j < nu_; ++j) {
+      ServoStep& sv = servo_[j];
+      sv.m_diag = d_->M[sv.m_adr];
+      d_->M[sv.m_adr] = sv.inside ? sv.m_diag + dt * sv.slope : sv.m_diag;
+      rhs_[c_.actuators[j].dofadr] = sv.residual;
+    }
+    mj_factorM(m_, d_);
+    mj_solveM(m_, d_, direction_.data(), rhs_.data(), 1);
+    const double alpha = line_search(dt);
+    for (int j = 0; j < nu_; ++j) {
+      const Actuator& a = c_.actuators[j];
+      ServoStep& sv = servo_[j];
+      d_->M[sv.m_adr] = sv.m_diag;
+      const double x = alpha * direction_[a.dofadr];
+      sv.dv += x;
+      sv.torque = std::clamp(sv.law - sv.slope * sv.dv, -a.tau_max, a.tau_max);
+    }
+    for (int i = 0; i < nv; ++i) direction_[i] *= alpha;
+    for (int i = 0; i < nv; ++i) d_->qvel[i] += direction_[i];
+    mj_integratePos(m_, d_->qpos, direction_.data(), dt);
+  }
+
+  // The step length α along the Newton direction p that minimises the convex
+  // function: its slope in α, g(α) = -p·r(Δv + αp), rises linearly between
+  // kinks, where a servo's law crosses a limit and its term dt·slope·p² in
+  // g' switches on or off; g(0) = -p·r < 0, so the root is found kink by kink.
+  double line_search(double dt) {
+    double g = 0.0, rise = 0.0;  // g(0), and g' just after 0
+    kinks_.clear();
+    for (int j = 0; j < nu_; ++j) {
+      const Actuator& a = c_.actuators[j];
+      const ServoStep& sv = servo_[j];
+      const double p = direction_[a.dofadr];
+      const double term = dt * sv.slope * p * p;
+      g -= p * sv.residual;
+      if (sv.inside) rise -= term;  // -p·K p (p·r = p·M p + p·K p)
+      if (p == 0.0) continue;
+      // the law along the step, law - slope·p·α, crosses ±τmax at these α
+      const double law = sv.law - sv.slope * sv.dv, speed = sv.slope * p;
+      const double to_upper = (law - a.tau_max) / speed, to_lower = (law + a.tau_max) / speed;
+      const double enter = std::min(to_upper, to_lower), leave = std::max(to_upper, to_lower);
+      if (leave <= 0.0) continue;     // moving away from the band: clamped all along
+      if (enter > 0.0) kinks_.push_back({enter, term});  // reaches the band
+      else rise += term;              // inside from the start
+      kinks_.push_back({leave, -term});  // leaves it
+    }
+    rise -= g;  // + p·r
+    if (!(g < 0.0)) return 0.0;  // no descent left (round-off)
+    std::sort(kinks_.begin(), kinks_.end());
+    double at = 0.0;
+    for (const auto& [alpha, change] : kinks_) {
+      const double next = g + rise * (alpha - at);
+      if (next >= 0.0) break;
+      g = next, at = alpha, rise += change;
+    }
+    return at - g / rise;  // rise = p·M p + terms inside > 0
   }
 
   // The physics substeps of one control step: controllers, servos, aero,
@@ -435,6 +548,7 @@ class Flight {
         inputs_->insert(inputs_->end(), d_->xfrc_applied, d_->xfrc_applied + 6 * m_->nbody);
       }
       mj_step2(m_, d_);
+      servo_torques();
       time_ = (static_cast<double>(step_) * s_.substeps + k + 1) * m_->opt.timestep;
       ++substeps_done_;
       if (diverged(d_)) {
@@ -573,6 +687,20 @@ class Flight {
   Result result_;
   // controllers, servos, aero
   std::vector<double> targets_;
+  // one servo in one substep: its law at the step's end, law - slope·(q̇' - q̇),
+  // the command at the start, and after the step the torque of the clamped law
+  struct ServoStep {
+    double qd = 0.0, law = 0.0, slope = 0.0, command = 0.0;
+    double dv = 0.0, torque = 0.0, residual = 0.0;
+    bool inside = true;       // inside its torque limit at the step's end
+    double kv_step = 0.0;     // MuJoCo's velocity gain of the servo
+    int m_adr = 0;            // its diagonal in d->M
+    double m_diag = 0.0;
+  };
+  static constexpr double kResidual = 1e-10;  // no Newton step below this impulse, × dt·τmax
+  std::vector<ServoStep> servo_;
+  std::vector<double> rhs_, direction_;  // the Newton step, nv
+  std::vector<std::pair<double, double>> kinks_;      // α and the change of g' there
   AeroScratch aero_scratch_;
   TailPose tail_pose_;
   std::vector<double> in_, hidden_, out_;  // network buffers
@@ -591,7 +719,7 @@ class Flight {
   double v_prev_[3] = {0.0, 0.0, 0.0};
   double integral_ = 0.0;       // eq. 11 integral term
   double speed_now_ = 0.0, speed_sum_ = 0.0;
-  double power_sum_ = 0.0;      // sum over substeps of positive servo power
+  double power_sum_ = 0.0;      // sum over substeps and servos of max(0, τ·q̇')
   // path
   ClosestPoint closest_;
   Vec3 target_{0.0, 0.0, 0.0};

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -17,6 +18,7 @@ from patagia.sim.develop import Creature, develop
 from patagia.sim.episode import Result, episode_settings, fly
 
 DEG = math.pi / 180
+EXAMPLES = Path(__file__).parent.parent / "examples"
 BEST_FILM_LD = 7.9  # (L/D)max of the default coefficient curves (test_aero pins it)
 
 
@@ -322,3 +324,54 @@ def test_hand_built_light_glider_glides(cfg: Config) -> None:
     assert sink < 8.0
     for other in results[1:]:
         assert -other.mean_sink_rate > 4 * sink
+
+
+def test_a_clamped_servo_drives_its_joint_against_its_own_inertia(cfg: Config) -> None:
+    """Every servo pushing at its torque limit from rest, no air: after one
+    substep the joints move as τmax acting on the inertia matrix alone,
+    M Δq̇ = dt (τ - bias). MuJoCo's implicit step damps a clamped servo all the
+    same (an extra inertia dt·(kv + dt kp), 2.2x the servo's own at 0.005 s);
+    the episode takes that damping off (docs/model.md, "Servos")."""
+    g = fan()
+    for s in g.segments:
+        s.psi_controller = [1.0, 1.0]  # targets at the end of the range from t = 0
+        s.theta_controller = [1.0, 1.0]
+    one = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, control_dt=cfg.sim.substep))
+    c = develop(g, one)
+    r = flight(c, one, steps=1, speed=0.0, aero=False)
+    m = c.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = r.recording["qpos"][0]
+    mujoco.mj_forward(m, d)
+    inertia = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, inertia)
+    torque = -d.qfrc_bias.copy()  # gravity, at rest
+    torque[m.jnt_dofadr[m.actuator_trnid[:, 0]]] += c.tau_max  # every law clamped at +τmax
+    expect = one.sim.substep * np.linalg.solve(inertia, torque)
+    np.testing.assert_allclose(r.recording["qvel"][1], expect, rtol=1e-9, atol=1e-12)
+
+
+CONVERGED = ("fitness", "time_aloft", "distance_forward", "mean_speed", "mean_sink_rate",
+             "mean_power_per_kg")
+
+
+def test_servo_power_converges_with_the_substep(cfg: Config) -> None:
+    """10 s flights at the default 0.005 s substep report what 0.001 s does,
+    within 10%: servo power and every figure fitness uses, for random
+    creatures (the issue's seeds 1, 3 and 4) and the evolved and hand-made
+    examples. Measured on the EPYC: at most 8.3% (seed 4's power); before the
+    servos' implicit solve, seed 4 reported 164 W/kg against 396 and
+    energy_seed3 80 against 13. Seed 2 is left out: its distance at 10 s is
+    chaotic at every substep (0.001 and 0.0005 s differ by 15%)."""
+    genomes = [random_genome(np.random.default_rng(seed), cfg.genome) for seed in (1, 3, 4)]
+    genomes += [Genome.load(EXAMPLES / f"{name}.json")
+                for name in ("energy_seed3", "energy_slow_seed1", "energy_roll_seed1", "glider")]
+    flown = {}
+    for substep in (0.005, 0.001):
+        sub = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, substep=substep))
+        flown[substep] = fly([develop(g, sub) for g in genomes],
+                             episode_settings(sub, steps=200), threads=2)
+    for coarse, fine in zip(flown[0.005], flown[0.001], strict=True):
+        assert coarse.end_reason == fine.end_reason == "timeout"
+        for key in CONVERGED:
+            assert getattr(coarse, key) == pytest.approx(getattr(fine, key), rel=0.1), key

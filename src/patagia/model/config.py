@@ -66,7 +66,7 @@ class ServoConfig:
     torque_limit: float = field(default=10.0, metadata=_rng(0.0, 1e6))
     # joint armature (rotor inertia) as a fraction of the composite inertia:
     # without it coupled joint modes outrun the substep (docs/model.md)
-    armature: float = field(default=0.1, metadata=_rng(0.0, 10.0))
+    armature: float = field(default=0.5, metadata=_rng(0.0, 10.0))
 
 
 @dataclass

@@ -301,16 +301,22 @@ def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> 
     kp = inertia * omega**2
     kv = 2.0 * zeta * np.sqrt(kp * inertia)
     tau_max = cfg.servo.torque_limit * cfg.sim.gravity * moment
+    # MuJoCo's implicit step damps each servo with this velocity gain, the
+    # slope of the PD law at the step's end in the end velocity (the law holds
+    # the step's end position q + dt q̇' too): so it solves that law exactly
+    # for every servo inside its torque limit (docs/model.md, "Servos")
+    kv_step = kv + cfg.sim.substep * kp
     model.actuator_gainprm[:, 0] = kp
     model.actuator_biasprm[:, 1] = -kp
-    model.actuator_biasprm[:, 2] = -kv
+    model.actuator_biasprm[:, 2] = -kv_step
     model.dof_armature[model.jnt_dofadr[model.actuator_trnid[:, 0]]] = armature
     # constants derived at compile time (dof_invweight0, which sets how soft
     # the joint limits are, actuator_acc0, ...) depend on the armature: redo
     # them so this model flies exactly like its exported MJCF
     mujoco.mj_setConst(model, mujoco.MjData(model))
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in range(model.nu)]
-    gains = {nm: (float(kp[a]), float(kv[a]), float(armature[a])) for a, nm in enumerate(names)}
+    gains = {nm: (float(kp[a]), float(kv_step[a]), float(armature[a]))
+             for a, nm in enumerate(names)}
 
     films = []
     for s in segments:

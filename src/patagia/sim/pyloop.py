@@ -46,7 +46,9 @@ class Plan:
     dofadr: np.ndarray     # (A,) int
     amplitude: np.ndarray  # (A,) joint target = amplitude * U(t)
     kp: np.ndarray         # (A,)
-    kv: np.ndarray         # (A,)
+    kv: np.ndarray         # (A,) the PD law's damping
+    kv_step: np.ndarray    # (A,) MuJoCo's velocity gain of the servo: the law's slope
+    m_adr: np.ndarray      # (A,) int, each servo dof's diagonal in d.M
     tau_max: np.ndarray    # (A,) N m
     points: np.ndarray     # (A, Nc) control points
     cycle: float           # s
@@ -111,10 +113,12 @@ def plan(creature: Creature) -> Plan:
         parts = [dataclasses.replace(films, exposed=creature.core.film_patches["exposed"])]
     parts.append(tail_patches(g.tail.radius, creature.tail_vertex, g.tail.bend, 0.0,
                               g.tail.spread, creature.fuselage_body))
-    return Plan(qposadr=m.jnt_qposadr[joints].astype(np.intp),
-                dofadr=m.jnt_dofadr[joints].astype(np.intp),
+    dofadr = m.jnt_dofadr[joints].astype(np.intp)
+    return Plan(qposadr=m.jnt_qposadr[joints].astype(np.intp), dofadr=dofadr,
                 amplitude=np.asarray(creature.amplitudes, float), kp=creature.kp,
-                kv=creature.kv, tau_max=creature.tau_max,
+                kv=creature.kv, kv_step=-m.actuator_biasprm[:, 2].copy(),
+                m_adr=(m.M_rowadr[dofadr] + m.M_rownnz[dofadr] - 1).astype(np.intp),
+                tau_max=creature.tau_max,
                 points=np.array(points, dtype=float).reshape(len(joints), -1),
                 cycle=g.cycle, mass=creature.mass, patches=Patches.concat(parts),
                 fuselage_body=creature.fuselage_body, fuselage_radius=g.body_radius,
@@ -236,6 +240,75 @@ def _diverged(d: mujoco.MjData) -> bool:
     return any(d.warning[w].number > 0 for w in _DIVERGENCE_WARNINGS)
 
 
+_RESIDUAL = 1e-10  # no Newton step below this impulse, × dt·τmax (as cpp/episode.cc)
+
+
+def servo_torques(m: mujoco.MjModel, d: mujoco.MjData, pl: Plan, law: np.ndarray,
+                  slope: np.ndarray, command: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """After mj_step2: each servo's torque, its law clamped at the step's end,
+    with one Newton step where a law is clamped (cpp/episode.cc servo_torques)."""
+    dt = m.opt.timestep
+    dv = d.qvel[pl.dofadr] - qd
+    end = law - slope * dv
+    torque = np.clip(end, -pl.tau_max, pl.tau_max)
+    inside = (end > -pl.tau_max) & (end < pl.tau_max)
+    residual = dt * (torque - (command - pl.kv_step * dv))
+    if np.all(np.abs(residual) <= _RESIDUAL * dt * pl.tau_max):
+        return torque
+    diag = d.M[pl.m_adr].copy()
+    d.M[pl.m_adr] = np.where(inside, diag + dt * slope, diag)
+    rhs = np.zeros((1, m.nv))
+    rhs[0, pl.dofadr] = residual
+    p = np.zeros((1, m.nv))
+    mujoco.mj_factorM(m, d)
+    mujoco.mj_solveM(m, d, p, rhs)
+    d.M[pl.m_adr] = diag
+    p = p[0]
+    alpha = _line_search(dt, pl, law, slope, dv, inside, residual, p[pl.dofadr])
+    dv = dv + alpha * p[pl.dofadr]
+    step = p * alpha
+    d.qvel[:] += step
+    mujoco.mj_integratePos(m, d.qpos, step, dt)
+    return np.clip(law - slope * dv, -pl.tau_max, pl.tau_max)
+
+
+def _line_search(dt: float, pl: Plan, law: np.ndarray, slope: np.ndarray, dv: np.ndarray,
+                 inside: np.ndarray, residual: np.ndarray, p: np.ndarray) -> float:
+    """The exact minimum along the Newton direction (cpp/episode.cc line_search),
+    term by term in the C++ order."""
+    g = rise = 0.0
+    kinks = []
+    for j in range(len(p)):
+        pj = float(p[j])
+        term = dt * float(slope[j]) * pj * pj
+        g -= pj * float(residual[j])
+        if inside[j]:
+            rise -= term
+        if pj == 0.0:
+            continue
+        end, speed, tau_max = float(law[j] - slope[j] * dv[j]), float(slope[j]) * pj, \
+            float(pl.tau_max[j])
+        to_upper, to_lower = (end - tau_max) / speed, (end + tau_max) / speed
+        enter, leave = min(to_upper, to_lower), max(to_upper, to_lower)
+        if leave <= 0.0:
+            continue
+        if enter > 0.0:
+            kinks.append((enter, term))
+        else:
+            rise += term
+        kinks.append((leave, -term))
+    rise -= g
+    if not g < 0.0:
+        return 0.0
+    at = 0.0
+    for alpha, change in sorted(kinks):
+        nxt = g + rise * (alpha - at)
+        if nxt >= 0.0:
+            break
+        g, at, rise = nxt, alpha, rise + change
+    return at - g / rise
+
+
 def run_episode(creature: Creature, settings: _core.EpisodeSettings,
                 pl: Plan | None = None, inputs: list[np.ndarray] | None = None) -> Result:
     """One stage-1 flight (no brain, no path, no recording) exactly as
@@ -265,12 +338,14 @@ def run_episode(creature: Creature, settings: _core.EpisodeSettings,
             while time >= cycle_start + pl.cycle:
                 cycle_start += pl.cycle
             mujoco.mj_step1(m, d)
-            q, qd = d.qpos[pl.qposadr], d.qvel[pl.dofadr]
+            q, qd = d.qpos[pl.qposadr].copy(), d.qvel[pl.dofadr].copy()
             targets = pl.amplitude * controller(pl.points, pl.cycle, time - cycle_start)
-            # torque limit inside the control law (see cpp/episode.cc)
-            tau = np.clip(pl.kp * (targets - q) - pl.kv * qd, -pl.tau_max, pl.tau_max)
-            d.ctrl[:] = q + (tau + pl.kv * qd) / pl.kp
-            power_sum += float(np.maximum(0.0, tau * qd).sum())
+            # the PD law at the step's end, and its torque limit inside the
+            # control law (see cpp/episode.cc)
+            law = pl.kp * (targets - q - dt * qd) - pl.kv * qd
+            slope = pl.kv + dt * pl.kp
+            command = np.clip(law, -pl.tau_max, pl.tau_max)
+            d.ctrl[:] = q + (command + pl.kv_step * qd) / pl.kp
             apply_aero(m, d, s.aero, pl)
             if inputs is not None:
                 inputs.append(np.concatenate([d.ctrl, d.xfrc_applied.ravel()]))
@@ -280,6 +355,8 @@ def run_episode(creature: Creature, settings: _core.EpisodeSettings,
             if _diverged(d):
                 end = "blowup"
                 break
+            tau = servo_torques(m, d, pl, law, slope, command, qd)
+            power_sum += float(np.maximum(0.0, tau * d.qvel[pl.dofadr]).sum())
         if end == "blowup":
             break
         mujoco.mj_kinematics(m, d)
