@@ -206,12 +206,20 @@ def stage2_run(tmp_path_factory, stage2_genome):
     return run
 
 
-def _flown(run, path_name: str = "left", steps: int = 80):
+def _flown(run, path_name: str = "left", steps: int = 80, jiggle: bool = False):
+    """The run's brain flown on `path_name`; `jiggle`: its weights moved by
+    small random amounts, so that every output moves (a two-generation run may
+    keep the zero network as its best)."""
+    import dataclasses
+
     from patagia.model.paths import builtin
     from patagia.runs import load_brain
 
     cfg = Config.load(run / "config.toml")
     brain = load_brain(str(run), cfg)
+    if jiggle:
+        w = brain.weights + np.random.default_rng(0).normal(0.0, 0.05, brain.weights.shape)
+        brain = dataclasses.replace(brain, weights=w)
     creature = develop(brain.genome, cfg)
     path = builtin(path_name, cfg.stage2.path_glide_ratio)
     return cfg, creature, path, fly_one(creature, cfg, steps, brain, path)
@@ -274,7 +282,7 @@ def test_plot_refuses_a_brain_of_another_creature(stage2_run, genome_file, tmp_p
 
 
 def test_outputs_figure_draws_the_recorded_outputs_targets_and_tail_pose(stage2_run):
-    cfg, creature, _, flight = _flown(stage2_run)
+    cfg, creature, _, flight = _flown(stage2_run, jiggle=True)
     rec = flight.result.recording
     fig = plots.outputs_figure(creature, flight)
     ax_s, ax_p, ax_q, ax_t = fig.axes[:4]

@@ -192,17 +192,19 @@ def test_shielding_changes_an_overlapping_flight(shielded):
     assert a.final_position != b.final_position
 
 
-# 10 s flights at 60a47ec, before the option existed (float.hex): the most
-# overlapped example, and the bench's random creature
+# 10 s flights with the option off (float.hex): the most overlapped example,
+# and the bench's random creature. Recorded at 60a47ec, before the option
+# existed, and again when the servo law moved to the substep's end (issue 20:
+# converged servo power), which changes every flight
 BEFORE = {
     "energy_roll_seed1": {
-        "fitness": "0x1.fde6ed32030e0p+8", "distance_forward": "0x1.3f5376f519b99p+8",
-        "mean_speed": "0x1.0563d6b32716dp+5", "mean_sink_rate": "0x1.109de9e428f9ap+1",
-        "mean_power_per_kg": "0x1.fca2e24863f6fp+5"},
+        "fitness": "0x1.29851f3556a20p+9", "distance_forward": "0x1.9f647ef9def83p+8",
+        "mean_speed": "0x1.51584df3eb4a8p+5", "mean_sink_rate": "-0x1.6fd09c18e66b3p+2",
+        "mean_power_per_kg": "0x1.ec668ce6afb87p+4"},
     "random_seed0_7": {
-        "fitness": "0x1.749ccf7be7a6ep+8", "distance_forward": "0x1.8dd07dcf57384p+7",
-        "mean_speed": "0x1.956d246788488p+5", "mean_sink_rate": "-0x1.4606244196426p+5",
-        "mean_power_per_kg": "0x1.d222b7005b44fp+6"},
+        "fitness": "0x1.544c423e29b15p+8", "distance_forward": "0x1.82892bf6ab420p+7",
+        "mean_speed": "0x1.80345aa46964cp+5", "mean_sink_rate": "-0x1.3115963af1cfep+5",
+        "mean_power_per_kg": "0x1.a1104339a92dap+8"},
 }
 
 

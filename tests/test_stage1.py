@@ -428,8 +428,8 @@ def test_a_blow_up_loses_all_energy_height_under_the_energy_term():
     r.end_reason, r.recording = "blowup", runaway
     assert energy_term(runaway, r, cfg) > 0  # what its recording alone would score
     assert score(r, cfg)["fitness"] == pytest.approx(r.fitness + all_lost)
-    # real blow-ups: absurdly stiff servos
-    cfg.apply_overrides(["servo.torque_limit=1e6", "servo.omega=1e4"])
+    # real blow-ups: air a thousand times too dense, joints without armature
+    cfg.apply_overrides(["aero.rho=1000", "servo.armature=0"])
     rng = np.random.default_rng(0)
     for _ in range(2):
         r = fly_one(develop(random_genome(rng, cfg.genome), cfg), cfg, steps=50).result

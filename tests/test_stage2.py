@@ -327,8 +327,11 @@ def test_fitness_signs_closer_and_faster_is_better(creature, layout):
 # --------------------------------------------------------------- eq. 13
 def _blowup_config() -> Config:
     cfg = Config()
-    cfg.set("servo.torque_limit", 1e6)  # unlimited, absurdly stiff servos: explodes at once
-    cfg.set("servo.omega", 1e4)
+    # air a thousand times too dense on joints without armature: the explicit
+    # aerodynamic forces and the free wing chains outrun the substep at once
+    # (stiff servos no longer do: the servo law is solved at the substep's end)
+    cfg.set("aero.rho", 1000.0)
+    cfg.set("servo.armature", 0.0)
     return cfg
 
 

@@ -243,12 +243,37 @@ def _diverged(d: mujoco.MjData) -> bool:
 _RESIDUAL = 1e-10  # no Newton step below this impulse, × dt·τmax (as cpp/episode.cc)
 
 
-def servo_torques(m: mujoco.MjModel, d: mujoco.MjData, pl: Plan, law: np.ndarray,
-                  slope: np.ndarray, command: np.ndarray, qd: np.ndarray) -> np.ndarray:
+@dataclass
+class ServoStep:
+    """Every servo's PD law over one substep (docs/model.md, "Servos"): at the
+    step's end, q' = q + dt·q̇', it is law − slope·(q̇' − q̇); `command`, the law
+    clamped at the start, is what MuJoCo's position servo is made to yield."""
+    qd: np.ndarray
+    law: np.ndarray
+    slope: np.ndarray
+    command: np.ndarray
+
+    @staticmethod
+    def start(d: mujoco.MjData, pl: Plan, targets: np.ndarray, dt: float) -> ServoStep:
+        """Before mj_step2: the laws toward `targets`, and the servos' controls
+        set so MuJoCo's position servo (damping kv_step) yields each command."""
+        q, qd = d.qpos[pl.qposadr].copy(), d.qvel[pl.dofadr].copy()
+        law = pl.kp * (targets - q - dt * qd) - pl.kv * qd
+        command = np.clip(law, -pl.tau_max, pl.tau_max)
+        d.ctrl[:] = q + (command + pl.kv_step * qd) / pl.kp
+        return ServoStep(qd=qd, law=law, slope=pl.kv + dt * pl.kp, command=command)
+
+    def power(self, d: mujoco.MjData, tau: np.ndarray, pl: Plan) -> float:
+        """The positive work the servos did over the step, over dt: Σ max(0, τ·q̇')."""
+        return float(np.maximum(0.0, tau * d.qvel[pl.dofadr]).sum())
+
+
+def servo_torques(m: mujoco.MjModel, d: mujoco.MjData, pl: Plan, sv: ServoStep) -> np.ndarray:
     """After mj_step2: each servo's torque, its law clamped at the step's end,
     with one Newton step where a law is clamped (cpp/episode.cc servo_torques)."""
+    law, slope, command = sv.law, sv.slope, sv.command
     dt = m.opt.timestep
-    dv = d.qvel[pl.dofadr] - qd
+    dv = d.qvel[pl.dofadr] - sv.qd
     end = law - slope * dv
     torque = np.clip(end, -pl.tau_max, pl.tau_max)
     inside = (end > -pl.tau_max) & (end < pl.tau_max)
@@ -338,14 +363,9 @@ def run_episode(creature: Creature, settings: _core.EpisodeSettings,
             while time >= cycle_start + pl.cycle:
                 cycle_start += pl.cycle
             mujoco.mj_step1(m, d)
-            q, qd = d.qpos[pl.qposadr].copy(), d.qvel[pl.dofadr].copy()
             targets = pl.amplitude * controller(pl.points, pl.cycle, time - cycle_start)
-            # the PD law at the step's end, and its torque limit inside the
-            # control law (see cpp/episode.cc)
-            law = pl.kp * (targets - q - dt * qd) - pl.kv * qd
-            slope = pl.kv + dt * pl.kp
-            command = np.clip(law, -pl.tau_max, pl.tau_max)
-            d.ctrl[:] = q + (command + pl.kv_step * qd) / pl.kp
+            # the torque limit inside the control law (see cpp/episode.cc)
+            sv = ServoStep.start(d, pl, targets, dt)
             apply_aero(m, d, s.aero, pl)
             if inputs is not None:
                 inputs.append(np.concatenate([d.ctrl, d.xfrc_applied.ravel()]))
@@ -355,8 +375,7 @@ def run_episode(creature: Creature, settings: _core.EpisodeSettings,
             if _diverged(d):
                 end = "blowup"
                 break
-            tau = servo_torques(m, d, pl, law, slope, command, qd)
-            power_sum += float(np.maximum(0.0, tau * d.qvel[pl.dofadr]).sum())
+            power_sum += sv.power(d, servo_torques(m, d, pl, sv), pl)
         if end == "blowup":
             break
         mujoco.mj_kinematics(m, d)

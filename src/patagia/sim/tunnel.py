@@ -26,7 +26,7 @@ from ..model.config import Config
 from .develop import Creature
 from .episode import aero_params
 from .flight import FlightError
-from .pyloop import apply_aero, controller, plan
+from .pyloop import ServoStep, apply_aero, controller, plan, servo_torques
 
 # the held fuselage's mass and inertia in the tunnel's copy of the model, times
 # its own: a base that recoils a thousandth as much (much more and MuJoCo's
@@ -135,23 +135,23 @@ def run_tunnel(creature: Creature, cfg: Config, speed: float, pitch: float = 0.0
             cycle_start += pl.cycle
         hold()
         mujoco.mj_step1(m, d)
-        q, qd = d.qpos[pl.qposadr], d.qvel[pl.dofadr]
         targets = pl.amplitude * controller(pl.points, pl.cycle, time - cycle_start)
-        tau = np.clip(pl.kp * (targets - q) - pl.kv * qd, -pl.tau_max, pl.tau_max)
-        d.ctrl[:] = q + (tau + pl.kv * qd) / pl.kp
+        sv = ServoStep.start(d, pl, targets, dt)
         apply_aero(m, d, aero, pl)
         if i >= first:
             w = d.xfrc_applied[1:]
             arm = d.xipos[1:] - (mass @ d.xipos[1:]) / creature.mass  # from the creature's COM
             force.append(w[:, :3].sum(axis=0))
             moment.append((w[:, 3:] + np.cross(arm, w[:, :3])).sum(axis=0))
-            power.append(float(np.maximum(0.0, tau * qd).sum()))
             times.append(time)
             last = d.qpos.copy(), d.qvel.copy()
         mujoco.mj_step2(m, d)
         time = (i + 1) * dt
         if not np.all(np.isfinite(d.qacc)):
             raise FlightError(f"the tunnel's simulation diverged at {time:.3f} s")
+        tau = servo_torques(m, d, pl, sv)
+        if i >= first:
+            power.append(sv.power(d, tau, pl))
     force, moment = np.array(force), np.array(moment)
     result = TunnelResult(
         speed=float(speed), pitch=float(pitch), seconds=n * dt, window=len(times) * dt,
