@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 
 from patagia.model.config import Config, GenomeRanges
 from patagia.model.genome import Genome, GenomeError, random_genome, validate
-from patagia.sim.develop import develop, export_mjcf
+from patagia.sim.develop import build_xml, develop, export_mjcf
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -133,3 +134,19 @@ def test_developed_model_flies_exactly_like_its_exported_mjcf(tmp_path):
         np.testing.assert_allclose(getattr(m, name), getattr(c.model, name), rtol=1e-9,
                                    err_msg=name)
 
+
+
+def test_hollow_spars_weigh_their_solid_share_and_solid_is_the_papers_model():
+    """genome.spar_hollow (a research option, docs/model.md "Wings"): each wing
+    body's mass is (1 - h) times the solid one and the fuselage keeps its own;
+    at 0 the MJCF is the paper's byte for byte (no density on the spars)."""
+    g = Genome.load(Path(__file__).parent.parent / "examples" / "glider.json")
+    solid = Config()
+    hollow = Config()
+    hollow.set("genome.spar_hollow", 0.75)
+    ms, mh = develop(g, solid).model, develop(g, hollow).model
+    assert mh.body_mass[1] == ms.body_mass[1]  # the fuselage
+    np.testing.assert_allclose(mh.body_mass[2:], 0.25 * ms.body_mass[2:], rtol=1e-12)
+    xml = build_xml(g, solid)
+    assert xml.count("density=") == 1  # the default's only
+    assert build_xml(g, hollow).count("density=") == 1 + 2 * len(g.segments)

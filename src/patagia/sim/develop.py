@@ -218,6 +218,11 @@ def build_xml(genome: Genome, cfg: Config,
         f'fromto="{-half:.17g} 0 0 {half:.17g} 0 0" rgba="0.55 0.45 0.35 1"/>',
     ]
 
+    # a hollow spar (research option) weighs its solid share; solid, the
+    # paper's, keeps the default density
+    spar_density = f' density="{(1.0 - r.spar_hollow) * r.density:.17g}"' \
+        if r.spar_hollow > 0.0 else ""
+
     def emit(parent: str, depth: int) -> None:
         for s in children.get(parent, []):
             pad = "  " * depth
@@ -230,7 +235,8 @@ def build_xml(genome: Genome, cfg: Config,
                              f'axis="{_fmt(axis)}" range="{-lim:.17g} {lim:.17g}" '
                              f'armature="{arm:.17g}"/>')
             lines.append(f'{pad}  <geom type="capsule" size="{r.wing_radius:.17g}" '
-                         f'fromto="0 0 0 0 0 {s.length:.17g}" rgba="0.3 0.3 0.35 1"/>')
+                         f'fromto="0 0 0 0 0 {s.length:.17g}"{spar_density} '
+                         'rgba="0.3 0.3 0.35 1"/>')
             emit(s.name, depth + 1)
             lines.append(f'{pad}</body>')
 
