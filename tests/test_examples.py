@@ -47,8 +47,8 @@ def test_example_brains_load_and_belong_to_an_example_genome(name):
 # The course brain kept in examples/, made by `patagia train` (examples/README.md):
 # (creature, brain, mean distance recorded there and in benchmarks/RESULTS.md).
 EXAMPLE_COURSE_BRAINS = [
-    ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", 13.3),
-    ("default_seed12.json", "default_seed12_course_brain.json", 4.05),
+    ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", 12.7),
+    ("default_seed12.json", "default_seed12_course_brain.json", 4.07),
 ]
 
 

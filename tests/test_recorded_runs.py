@@ -5,7 +5,10 @@ A change meant to alter the physics or the search records these again. The
 runs were recorded with the defaults of then, Table 1: `--preset paper` now.
 The slow creature's course brain was replaced on 2026-12-18 by the one `patagia
 train` makes (examples/README.md); its three flights were recorded then, as were
-those of default_seed12 (bred and trained by the plain commands)."""
+those of default_seed12 (bred and trained by the plain commands). Everything was
+recorded again when the servo law moved to the substep's end (issue 20: servo
+power that converges), which changes every flight, and the slow creature's
+course brain was trained again under it."""
 
 from __future__ import annotations
 
