@@ -91,6 +91,41 @@ def test_a_brain_is_saved_atomically(tmp_path):
     assert Brain.load(tmp_path / "b.json").layout == layout
 
 
+@pytest.mark.parametrize("kind", ["config", "genome", "path_json", "path_csv"])
+def test_plain_data_saves_are_atomic(tmp_path, kind, monkeypatch):
+    """Config, Genome and FlightPath save through patagia.files as Brain does:
+    a save interrupted at its rename leaves the old file whole (its temporary
+    file, a fresh one, goes with the next save), and a planted link at the
+    temporary name is not written through."""
+    import numpy as np
+
+    from patagia import files
+    from patagia.model.genome import random_genome
+    from patagia.model.paths import builtin
+
+    thing = {"config": Config(), "genome": random_genome(np.random.default_rng(0), Config().genome),
+             "path_json": builtin("left"), "path_csv": builtin("left")}[kind]
+    target = tmp_path / ("p.csv" if kind == "path_csv" else "f.json")
+    target.write_text("old")
+    outside = tmp_path / "outside"
+    outside.write_text("keep me")
+    tmp = files.temporary_path(target, False)
+    tmp.symlink_to(outside)
+
+    def interrupted(*_):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(files.os, "replace", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            thing.save(target)
+    assert target.read_text() == "old" and outside.read_text() == "keep me"
+    assert not tmp.is_symlink()
+    thing.save(target)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["outside", target.name])
+    assert target.read_text() != "old" and outside.read_text() == "keep me"
+
+
 # ------------------------------------------------------------- what a run is
 def _tiny(kind: str) -> list[str]:
     if kind == "evolve":

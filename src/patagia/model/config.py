@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from ..files import parse_toml, read_toml
+from ..files import parse_toml, read_toml, write_atomic
 
 DEG = math.pi / 180.0
 # physics substeps in one control step: past this a flight's step takes minutes
@@ -283,7 +283,8 @@ class Config:
         return tomli_w.dumps(self.to_dict())
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(self.dumps())
+        """Write the config as TOML, atomically (patagia.files)."""
+        write_atomic(path, self.dumps())
 
     # ------------------------------------------------------------ overrides
     def set(self, key: str, value: Any) -> None:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..files import parse_json, read_json
+from ..files import parse_json, read_json, write_atomic
 from .config import GenomeRanges
 
 FORMAT = "patagia.genome"
@@ -99,7 +99,8 @@ class Genome:
             raise GenomeError(f"{p}: {e}") from None
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(self.to_json() + "\n")
+        """Write the genome as JSON, atomically (patagia.files)."""
+        write_atomic(path, self.to_json() + "\n")
 
     @property
     def n_dofs(self) -> int:

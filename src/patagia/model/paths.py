@@ -14,6 +14,7 @@ stage 1 glide, so a level path would ask for flight they cannot do.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import InputError
-from ..files import parse_json, read_text
+from ..files import parse_json, read_text, write_atomic
 
 if TYPE_CHECKING:
     from .config import Config
@@ -63,12 +64,15 @@ class FlightPath:
                 "waypoints": self.waypoints.tolist()}
 
     def save(self, path: str | Path) -> None:
+        """Write the path as CSV (by its suffix) or JSON, atomically (patagia.files)."""
         p = Path(path)
         if p.suffix.lower() == ".csv":
-            np.savetxt(p, self.waypoints, delimiter=",", header="x,y,z", comments="",
+            text = io.StringIO()
+            np.savetxt(text, self.waypoints, delimiter=",", header="x,y,z", comments="",
                        fmt="%.17g")
+            write_atomic(p, text.getvalue())
         else:
-            p.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+            write_atomic(p, json.dumps(self.to_dict(), indent=1) + "\n")
 
 
 def check_waypoints(w: np.ndarray, name: str) -> None:
