@@ -83,7 +83,7 @@ def demo(out: Path, quick: bool = False, seed: int = 1, workers: int = 2,
         why = "no trim was recorded" if trim is None else trim.summary()
         print(f"\nThe demo's small stage-1 budget ({p1} x {g1}, {s1 * 0.05:g} s flights) "
               f"bred no glider that stays aloft 100 s and keeps level ({why}); the "
-              "default `patagia evolve` (100 x 70) breeds one on some seeds "
+              "default `patagia evolve` (100 x 70) breeds one on most seeds "
               "(benchmarks/RESULTS.md).")
     if follower is None:
         creature, brain, path = (str(EXAMPLES / f) for f in SHIPPED)

@@ -384,7 +384,7 @@ class Config:
 # eq. 12-13. A --config file and --set items go on top of either.
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "patagia": {
-        "evolve": {"stage1.energy": True, "stage1.energy_weight": 5.0, "fitness.steps": 600,
+        "evolve": {"stage1.energy": True, "stage1.energy_weight": 15.0, "fitness.steps": 600,
                    "sim.roll_rate": 0.5, "ga.population": 100, "ga.generations": 70},
         "train": {"stage2.init": "structured", "stage2.search": "structured",
                   "stage2.optimizer": "cmaes", "stage2.cmaes_sigma": 1.0,
