@@ -49,6 +49,7 @@ def test_example_brains_load_and_belong_to_an_example_genome(name):
 EXAMPLE_COURSE_BRAINS = [
     ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", 12.7),
     ("default_seed12.json", "default_seed12_course_brain.json", 4.07),
+    ("default_seed12_w15.json", "default_seed12_w15_course_brain.json", 4.85),
 ]
 
 
