@@ -55,7 +55,7 @@ class GenomeRanges:
     density: float = field(default=1000.0, metadata=_rng(1.0, 1e5))  # kg/m³
     # research option, 0 in the paper (solid): the share of each wing spar's
     # cross-section that is bore, as in a bird's bones; its mass scales by
-    # 1 - spar_hollow (docs/model.md, "Research options")
+    # 1 - spar_hollow (docs/model.md, "Wings")
     spar_hollow: float = field(default=0.0, metadata=_rng(0.0, 0.99))
 
 

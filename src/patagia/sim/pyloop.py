@@ -263,9 +263,11 @@ class ServoStep:
         d.ctrl[:] = q + (command + pl.kv_step * qd) / pl.kp
         return ServoStep(qd=qd, law=law, slope=pl.kv + dt * pl.kp, command=command)
 
-    def power(self, d: mujoco.MjData, tau: np.ndarray, pl: Plan) -> float:
-        """The positive work the servos did over the step, over dt: Σ max(0, τ·q̇')."""
-        return float(np.maximum(0.0, tau * d.qvel[pl.dofadr]).sum())
+
+def servo_power(d: mujoco.MjData, pl: Plan, tau: np.ndarray) -> float:
+    """The positive work the servos did over the step, over dt: Σ max(0, τ·q̇'),
+    τ from `servo_torques`."""
+    return float(np.maximum(0.0, tau * d.qvel[pl.dofadr]).sum())
 
 
 def servo_torques(m: mujoco.MjModel, d: mujoco.MjData, pl: Plan, sv: ServoStep) -> np.ndarray:
@@ -375,7 +377,7 @@ def run_episode(creature: Creature, settings: _core.EpisodeSettings,
             if _diverged(d):
                 end = "blowup"
                 break
-            power_sum += sv.power(d, servo_torques(m, d, pl, sv), pl)
+            power_sum += servo_power(d, pl, servo_torques(m, d, pl, sv))
         if end == "blowup":
             break
         mujoco.mj_kinematics(m, d)

@@ -26,7 +26,7 @@ from ..model.config import Config
 from .develop import Creature
 from .episode import aero_params
 from .flight import FlightError
-from .pyloop import ServoStep, apply_aero, controller, plan, servo_torques
+from .pyloop import ServoStep, apply_aero, controller, plan, servo_power, servo_torques
 
 # the held fuselage's mass and inertia in the tunnel's copy of the model, times
 # its own: a base that recoils a thousandth as much (much more and MuJoCo's
@@ -151,7 +151,7 @@ def run_tunnel(creature: Creature, cfg: Config, speed: float, pitch: float = 0.0
             raise FlightError(f"the tunnel's simulation diverged at {time:.3f} s")
         tau = servo_torques(m, d, pl, sv)
         if i >= first:
-            power.append(sv.power(d, tau, pl))
+            power.append(servo_power(d, pl, tau))
     force, moment = np.array(force), np.array(moment)
     result = TunnelResult(
         speed=float(speed), pitch=float(pitch), seconds=n * dt, window=len(times) * dt,
