@@ -452,28 +452,46 @@ class Flight {
   // the step's other forces (held, as the implicit step holds them) and τ
   // the laws clamped at the end: the minimum of a convex function whose
   // gradient is -r, the residual, which lives on the servos' dofs. One Newton
-  // step from MuJoCo's Δv, with M + dt·slope on the servos inside their limit
-  // and an exact line search, leaves a median 0 and a 90th percentile of a
-  // third of r (more steps cost a factorization each; docs/model.md). d->M
-  // and d->qLD are the start state's, made anew by the next mj_step1; the
-  // diagonal is put back.
+  // step from MuJoCo's Δv, with H = M + dt·slope on the servos inside their
+  // limit and an exact line search, leaves a median 0 and a 90th percentile
+  // of a third of r (docs/model.md, "Servos"). The step reuses the two
+  // factorizations MuJoCo made for this substep: d->qLD of M (mj_step1) and
+  // d->qH of M + dt·slope on every servo (the implicitfast step), both of the
+  // start state. H differs from one of them by dt·slope on a few servo dofs,
+  // the clamped or the inside ones, whichever are fewer; below kLowRank of
+  // them H⁻¹r is that factor's solve corrected by the Woodbury identity
+  // (newton_direction), otherwise H is factored anew in d->qLD, which the
+  // next mj_step1 makes anew.
   void servo_newton_step(double dt) {
     const int nv = m_->nv;
     rhs_.assign(nv, 0.0);
     direction_.resize(nv);
+    int clamped = 0;
     for (int j = 0; j < nu_; ++j) {
-      ServoStep& sv = servo_[j];
-      sv.m_diag = d_->M[sv.m_adr];
-      d_->M[sv.m_adr] = sv.inside ? sv.m_diag + dt * sv.slope : sv.m_diag;
+      const ServoStep& sv = servo_[j];
+      clamped += !sv.inside;
       rhs_[c_.actuators[j].dofadr] = sv.residual;
     }
-    mj_factorM(m_, d_);
-    mj_solveM(m_, d_, direction_.data(), rhs_.data(), 1);
+    const bool from_qh = clamped <= nu_ - clamped;  // H = qH less the clamped
+    low_rank_.clear();
+    for (int j = 0; j < nu_; ++j)
+      if (servo_[j].inside != from_qh) low_rank_.push_back(j);
+    if (static_cast<int>(low_rank_.size()) <= kLowRank) {
+      newton_direction(dt, from_qh);
+    } else {
+      for (int j = 0; j < nu_; ++j) {
+        ServoStep& sv = servo_[j];
+        sv.m_diag = d_->M[sv.m_adr];
+        if (sv.inside) d_->M[sv.m_adr] = sv.m_diag + dt * sv.slope;
+      }
+      mj_factorM(m_, d_);
+      mj_solveM(m_, d_, direction_.data(), rhs_.data(), 1);
+      for (int j = 0; j < nu_; ++j) d_->M[servo_[j].m_adr] = servo_[j].m_diag;
+    }
     const double alpha = line_search(dt);
     for (int j = 0; j < nu_; ++j) {
       const Actuator& a = c_.actuators[j];
       ServoStep& sv = servo_[j];
-      d_->M[sv.m_adr] = sv.m_diag;
       const double x = alpha * direction_[a.dofadr];
       sv.dv += x;
       sv.torque = std::clamp(sv.law - sv.slope * sv.dv, -a.tau_max, a.tau_max);
@@ -481,6 +499,46 @@ class Flight {
     for (int i = 0; i < nv; ++i) direction_[i] *= alpha;
     for (int i = 0; i < nv; ++i) d_->qvel[i] += direction_[i];
     mj_integratePos(m_, d_->qpos, direction_.data(), dt);
+  }
+
+  // H⁻¹r into direction_, with H = B + σ U K Uᵀ: B is qH (σ = -1, U the
+  // clamped servos' dofs) or M (σ = +1, U the inside ones), K = dt·slope on
+  // them. Woodbury: H⁻¹r = y - σ Z (K⁻¹ + σ Uᵀ Z)⁻¹ Uᵀ y, y = B⁻¹r, Z = B⁻¹U;
+  // the k×k capacitance is positive definite either way (H is).
+  void newton_direction(double dt, bool from_qh) {
+    const int nv = m_->nv, k = static_cast<int>(low_rank_.size());
+    const double sigma = from_qh ? -1.0 : 1.0;
+    solves_.assign(static_cast<size_t>(k + 1) * nv, 0.0);  // r, then U's columns
+    std::copy(rhs_.begin(), rhs_.end(), solves_.begin());
+    for (int i = 0; i < k; ++i) solves_[(i + 1) * nv + c_.actuators[low_rank_[i]].dofadr] = 1.0;
+    if (from_qh) {  // mj_solveM solves with d->qLD: lend it qH's factor
+      std::swap(d_->qLD, d_->qH);
+      std::swap(d_->qLDiagInv, d_->qHDiagInv);
+    }
+    mj_solveM(m_, d_, solves_.data(), solves_.data(), k + 1);
+    if (from_qh) {
+      std::swap(d_->qLD, d_->qH);
+      std::swap(d_->qLDiagInv, d_->qHDiagInv);
+    }
+    const double* y = solves_.data();
+    std::copy(y, y + nv, direction_.begin());
+    if (k == 0) return;
+    capacitance_.assign(static_cast<size_t>(k) * k, 0.0);
+    small_.resize(k);
+    for (int a = 0; a < k; ++a) {
+      const int dof_a = c_.actuators[low_rank_[a]].dofadr;
+      for (int b = 0; b < k; ++b)  // (Uᵀ Z)_ab = Z_b at dof a
+        capacitance_[a * k + b] = sigma * solves_[(b + 1) * nv + dof_a];
+      capacitance_[a * k + a] += 1.0 / (dt * servo_[low_rank_[a]].slope);
+      small_[a] = y[dof_a];
+    }
+    mju_cholFactor(capacitance_.data(), k, 0.0);
+    mju_cholSolve(small_.data(), capacitance_.data(), small_.data(), k);
+    for (int b = 0; b < k; ++b) {
+      const double w = sigma * small_[b];
+      const double* z = solves_.data() + static_cast<size_t>(b + 1) * nv;
+      for (int i = 0; i < nv; ++i) direction_[i] -= w * z[i];
+    }
   }
 
   // The step length α along the Newton direction p that minimises the convex
@@ -695,11 +753,14 @@ class Flight {
     bool inside = true;       // inside its torque limit at the step's end
     double kv_step = 0.0;     // MuJoCo's velocity gain of the servo
     int m_adr = 0;            // its diagonal in d->M
-    double m_diag = 0.0;
+    double m_diag = 0.0;      // M's diagonal there, while H is factored
   };
   static constexpr double kResidual = 1e-10;  // no Newton step below this impulse, × dt·τmax
   std::vector<ServoStep> servo_;
   std::vector<double> rhs_, direction_;  // the Newton step, nv
+  static constexpr int kLowRank = 6;     // most servos H may differ from a factor on
+  std::vector<int> low_rank_;            // those servos
+  std::vector<double> solves_, capacitance_, small_;  // Woodbury's
   std::vector<std::pair<double, double>> kinks_;      // α and the change of g' there
   AeroScratch aero_scratch_;
   TailPose tail_pose_;
