@@ -194,17 +194,19 @@ def test_shielding_changes_an_overlapping_flight(shielded):
 
 # 10 s flights with the option off (float.hex): the most overlapped example,
 # and the bench's random creature. Recorded at 60a47ec, before the option
-# existed, and again when the servo law moved to the substep's end (issue 20:
-# converged servo power), which changes every flight
+# existed, again when the servo law moved to the substep's end (issue 20:
+# converged servo power), which changes every flight, and again when its
+# Newton step reused MuJoCo's factors (round-off, which the random creature's
+# tumble grows from 1e-15 at 0.25 s to 5% at 10 s)
 BEFORE = {
     "energy_roll_seed1": {
-        "fitness": "0x1.29851f3556a20p+9", "distance_forward": "0x1.9f647ef9def83p+8",
-        "mean_speed": "0x1.51584df3eb4a8p+5", "mean_sink_rate": "-0x1.6fd09c18e66b3p+2",
-        "mean_power_per_kg": "0x1.ec668ce6afb87p+4"},
+        "fitness": "0x1.29851f3556a1dp+9", "distance_forward": "0x1.9f647ef9def7dp+8",
+        "mean_speed": "0x1.51584df3eb4a6p+5", "mean_sink_rate": "-0x1.6fd09c18e6740p+2",
+        "mean_power_per_kg": "0x1.ec668ce6afad4p+4"},
     "random_seed0_7": {
-        "fitness": "0x1.544c423e29b15p+8", "distance_forward": "0x1.82892bf6ab420p+7",
-        "mean_speed": "0x1.80345aa46964cp+5", "mean_sink_rate": "-0x1.3115963af1cfep+5",
-        "mean_power_per_kg": "0x1.a1104339a92dap+8"},
+        "fitness": "0x1.2cbcde272e250p+8", "distance_forward": "0x1.6ddabdb5f0928p+7",
+        "mean_speed": "0x1.7919fd9f5162fp+5", "mean_sink_rate": "-0x1.2ae7b0c361bb0p+5",
+        "mean_power_per_kg": "0x1.a75b7183c7514p+8"},
 }
 
 
