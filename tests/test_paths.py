@@ -333,6 +333,16 @@ def test_random_paths_are_seeded_and_difficulty_changes_them():
     # climbs scale with difficulty too (level paths before the glide tilt)
     flat = random_path(np.random.default_rng(7), 0.0, glide_ratio=0.0)
     assert np.allclose(flat.waypoints[:, 2], 0.0)
+    # a turn and the leg after it climb at one slope, never steeper than a
+    # leg's largest climb over the shortest leg (no step in a short arc)
+    for seed in range(40):
+        for difficulty in (0.5, 1.0):
+            w = random_path(np.random.default_rng([10000, seed]), difficulty,
+                            glide_ratio=0.0).waypoints
+            d = np.diff(w, axis=0)
+            slope = np.abs(d[:, 2]) / np.linalg.norm(d[:, :2], axis=1)
+            assert slope.max() <= 60.0 * difficulty / 200.0 + 1e-12
+            assert slope.max() > 0.0  # it does climb
     with pytest.raises(PathError, match="difficulty"):
         rp(1, 1.5)
     with pytest.raises(PathError, match="difficulty"):

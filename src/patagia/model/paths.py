@@ -218,7 +218,13 @@ def builtin(name: str, glide_ratio: float = 6.0) -> FlightPath:
 def random_path(rng: np.random.Generator, difficulty: float = 0.5, length: float = 2500.0,
                 glide_ratio: float = 6.0) -> FlightPath:
     """A seeded random path: straight legs joined by turns of up to 90°·difficulty
-    and climbs of up to ±60 m·difficulty per leg."""
+    and climbs of up to ±60 m·difficulty per leg, each turn and the leg after it
+    climbing at one slope (at most 60·difficulty / 200 m, 8.5° at 0.5).
+
+    Until 2026-12-18 the whole climb was made on the turn's arc, so a turn of a
+    few degrees stepped the path up or down by up to 30 m in a few metres (73°
+    climbs and 69° drops among the held-out paths of seeds [10000, i]), steps no
+    glider follows; the draws are the same, so the paths turn as they did."""
     if not 0.0 <= difficulty <= 1.0:
         raise PathError(f"difficulty {difficulty}: expected a value in [0, 1]")
     t = _Turtle().forward(300)
@@ -226,12 +232,13 @@ def random_path(rng: np.random.Generator, difficulty: float = 0.5, length: float
     while flown < length:
         angle = rng.uniform(-90.0, 90.0) * difficulty
         radius = rng.uniform(200.0, 400.0)
-        t.turn(angle if abs(angle) > 1.0 else 1.0, radius,
-               climb=rng.uniform(-60.0, 60.0) * difficulty)
-        flown += radius * math.radians(max(abs(angle), 1.0))
+        climb = rng.uniform(-60.0, 60.0) * difficulty
         leg = rng.uniform(200.0, 500.0)
-        t.forward(leg)
-        flown += leg
+        angle = angle if abs(angle) > 1.0 else 1.0
+        arc = radius * math.radians(abs(angle))
+        t.turn(angle, radius, climb=climb * arc / (arc + leg))
+        t.forward(leg, climb=climb * leg / (arc + leg))
+        flown += arc + leg
     return FlightPath(f"random-d{difficulty:g}", _glide(t.array(), glide_ratio))
 
 
