@@ -517,17 +517,18 @@ void apply_patches(const mjModel* m, mjData* d, const AeroParams& p,
   add_body_wrench(d, body, mat, f_sum, t_sum);
 }
 
-// eqs. 7-10: linear and angular resistance of the fuselage cylinder
-void apply_cylinder(const mjModel* m, mjData* d, const AeroParams& p, const Fuselage& body) {
+// eqs. 7-10: linear and angular resistance of a cylinder (the fuselage, a spar)
+void apply_cylinder(const mjModel* m, mjData* d, const AeroParams& p, const Cylinder& body) {
   const double alpha_n = 0.5 * p.rho * p.body_cd;
   const double R = body.radius, L = body.length;
+  const int a = body.axis;
   const double* mat = d->xmat + 9 * body.body;
   double vel[3];
   point_velocity(m, d, body.body, d->xipos + 3 * body.body, vel);
   const double speed = std::sqrt(dot(vel, vel));
   double* f = d->xfrc_applied + 6 * body.body;
   if (speed > 1e-12) {
-    double axis[3] = {mat[0], mat[3], mat[6]};  // body x axis in world
+    double axis[3] = {mat[a], mat[3 + a], mat[6 + a]};  // the cylinder's axis in world
     double c[3];
     cross(axis, vel, c);
     const double sin_theta = std::sqrt(dot(c, c)) / speed;
@@ -539,9 +540,9 @@ void apply_cylinder(const mjModel* m, mjData* d, const AeroParams& p, const Fuse
   const double h = 0.5 * L + R;
   const double k_tumble = alpha_n * R * h * h * h * h;              // eqs. 8-9
   const double k_spin = 0.5 * alpha_n * (L + 2.0 * R) * R * R * R * R;  // eq. 10
-  const double t_local[3] = {-k_spin * w_local[0] * std::fabs(w_local[0]),
-                             -k_tumble * w_local[1] * std::fabs(w_local[1]),
-                             -k_tumble * w_local[2] * std::fabs(w_local[2])};
+  double t_local[3];
+  for (int i = 0; i < 3; ++i)
+    t_local[i] = -(i == a ? k_spin : k_tumble) * w_local[i] * std::fabs(w_local[i]);
   double t_world[3];
   rotate(mat, t_local, t_world);
   for (int i = 0; i < 3; ++i) f[3 + i] += t_world[i];
@@ -551,7 +552,8 @@ void apply_cylinder(const mjModel* m, mjData* d, const AeroParams& p, const Fuse
 
 void apply_aero(const mjModel* m, mjData* d, const AeroParams& p,
                 const std::vector<Patch>& film_patches, const Tail& tail,
-                const TailPose& pose, const Fuselage& fuselage, AeroScratch* scratch) {
+                const TailPose& pose, const Cylinder& fuselage,
+                const std::vector<Cylinder>& spars, AeroScratch* scratch) {
   mju_zero(d->xfrc_applied, 6 * m->nbody);
   if (!p.enabled) return;
   const double* bmat = d->xmat + 9 * fuselage.body;
@@ -567,6 +569,7 @@ void apply_aero(const mjModel* m, mjData* d, const AeroParams& p,
   }
   apply_patches(m, d, p, s.tail, forward, scratch);
   apply_cylinder(m, d, p, fuselage);
+  for (const Cylinder& spar : spars) apply_cylinder(m, d, p, spar);
 }
 
 }  // namespace patagia

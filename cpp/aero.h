@@ -26,7 +26,7 @@ struct AeroParams {
   double cd0 = kUnset;
   double induced = kUnset;          // ki
   double cd_max = kUnset;
-  double body_cd = kUnset;          // C_D of the fuselage cylinder (eqs. 7-10)
+  double body_cd = kUnset;          // C_D of the fuselage cylinder (eqs. 7-10), and of spars
 };
 
 // One flat aerodynamic surface element, fixed in the frame of `body`.
@@ -52,11 +52,14 @@ struct Tail {
   Vec3 vertex{};        // fan vertex, fuselage frame
 };
 
-// Fuselage cylinder (capsule of cylinder length `length` along body x).
-struct Fuselage {
+// A cylinder that feels eqs. 7-10's resistance: the fuselage (a capsule of
+// cylinder length `length` along its body's x) and, with aero.spar_drag, each
+// wing spar (along its body's z). Its centre is its body's centre of mass.
+struct Cylinder {
   int body = 0;
   double radius = 0.0;
   double length = 0.0;
+  int axis = 0;  // the body axis it lies along: 0 x, 2 z
 };
 
 // Lift and drag coefficients at angle of attack alpha (any real value).
@@ -113,6 +116,7 @@ struct AeroScratch {
 // `scratch` keeps the tail patches while the tail's pose stays the same.
 void apply_aero(const mjModel* m, mjData* d, const AeroParams& p,
                 const std::vector<Patch>& film_patches, const Tail& tail,
-                const TailPose& pose, const Fuselage& fuselage, AeroScratch* scratch);
+                const TailPose& pose, const Cylinder& fuselage,
+                const std::vector<Cylinder>& spars, AeroScratch* scratch);
 
 }  // namespace patagia

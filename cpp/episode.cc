@@ -113,6 +113,15 @@ void check_spec(const mjModel* m, const CreatureSpec& spec) {
     require(body(b), "creature: a film_body entry is not a body of the model");
   require(spec.film_subdivisions >= 0 && spec.film_subdivisions <= 1000,
           "creature.film_subdivisions must be in [0, 1000]");
+  require(spec.spar_radius.size() == spec.spar_body.size() &&
+              spec.spar_length.size() == spec.spar_body.size(),
+          "creature: spar_body, spar_radius and spar_length must have one entry per spar");
+  for (int b : spec.spar_body)
+    require(body(b) && b != spec.fuselage_body, "creature: a spar_body entry is not a wing body");
+  for (size_t k = 0; k < spec.spar_body.size(); ++k)
+    require(std::isfinite(spec.spar_radius[k]) && spec.spar_radius[k] >= 0.0 &&
+                std::isfinite(spec.spar_length[k]) && spec.spar_length[k] >= 0.0,
+            "creature: spar sizes must be finite numbers >= 0");
   const size_t na = spec.act_qposadr.size();
   require(na <= static_cast<size_t>(m->nu), "creature: more actuators than the model has");
   for (size_t j = 0; j < na && j < spec.act_dofadr.size(); ++j)
@@ -155,7 +164,9 @@ Creature make_creature(const mjModel* model, const CreatureSpec& spec) {
   check_spec(model, spec);
   Creature c;
   c.model = model;
-  c.fuselage = {spec.fuselage_body, spec.fuselage_radius, spec.fuselage_length};
+  c.fuselage = {spec.fuselage_body, spec.fuselage_radius, spec.fuselage_length, 0};
+  for (size_t k = 0; k < spec.spar_body.size(); ++k)
+    c.spars.push_back({spec.spar_body[k], spec.spar_radius[k], spec.spar_length[k], 2});
   c.tail.radius = spec.tail_radius;
   c.tail.vertex = spec.tail_vertex;
   c.tail_pose = {spec.tail_bend, spec.tail_twist, spec.tail_spread};
@@ -593,7 +604,8 @@ class Flight {
       step1_done_ = false;
       servo_controls();
       if (s_.aero.enabled) {
-        apply_aero(m_, d_, s_.aero, c_.films, c_.tail, tail_pose_, c_.fuselage, &aero_scratch_);
+        apply_aero(m_, d_, s_.aero, c_.films, c_.tail, tail_pose_, c_.fuselage, c_.spars,
+                   &aero_scratch_);
       }
       // nothing that is not finite goes into MuJoCo (a force that overflowed)
       if (!all_finite(d_->ctrl, nu_) ||
@@ -848,7 +860,7 @@ std::vector<double> aero_wrench(const Creature& c, const double* qpos, const dou
   mj_comPos(m, d);
   mj_comVel(m, d);
   AeroScratch scratch;
-  apply_aero(m, d, params, c.films, c.tail, pose, c.fuselage, &scratch);
+  apply_aero(m, d, params, c.films, c.tail, pose, c.fuselage, c.spars, &scratch);
   return std::vector<double>(d->xfrc_applied, d->xfrc_applied + 6 * m->nbody);
 }
 

@@ -29,7 +29,8 @@ struct Actuator {
 // Everything the episode needs besides the MuJoCo model (which it does not own).
 struct Creature {
   const mjModel* model = nullptr;
-  Fuselage fuselage;
+  Cylinder fuselage;
+  std::vector<Cylinder> spars;   // wing spars that feel the air (aero.spar_drag), or none
   Tail tail;
   TailPose tail_pose;            // neutral pose (held in stage 1)
   std::vector<Patch> films;      // film patches, each in its child's frame
@@ -52,6 +53,8 @@ struct CreatureSpec {
   std::vector<int> film_body;            // (F,): the child body of each triangle
   int film_subdivisions = 0;             // each triangle is cut into n * n patches
   bool film_shielding = false;           // scale each patch by its exposed fraction at rest
+  std::vector<int> spar_body;            // (S,) wing bodies whose spar feels eqs. 7-10, or none
+  std::vector<double> spar_radius, spar_length;  // (S,) each spar's capsule, along body z
   std::vector<int> act_qposadr, act_dofadr;  // (A,) per actuator
   std::vector<double> act_amplitude, act_kp, act_kv, act_tau_max;  // (A,)
   std::vector<double> act_points;        // (A, Nc) control points, row-major

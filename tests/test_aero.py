@@ -296,6 +296,38 @@ def test_fuselage_resistance_matches_eqs_7_to_10(cfg: Config) -> None:
             np.testing.assert_allclose(w[1, 3:], expect, rtol=1e-12, atol=1e-14)
 
 
+def test_spars_feel_eq_7_with_the_option_and_nothing_without(cfg: Config) -> None:
+    """aero.spar_drag (a research option; off, the paper's spars feel no air):
+    each wing spar, a capsule of the genome's wing radius r and its segment's
+    length l, takes eq. 7's drag at its centre, -a (2 r l sin θ + π r²) |v| v,
+    θ between its axis (its body's z) and v; the fuselage's is unchanged."""
+    c = develop(random_genome(np.random.default_rng(2)), cfg)
+    free = _film_free(cfg)
+    on = dataclasses.replace(free, aero=dataclasses.replace(free.aero, spar_drag=True))
+    spars = develop(c.genome, on)
+    alpha_n = 0.5 * cfg.aero.rho * cfg.aero.body_cd
+    r = cfg.genome.wing_radius
+    m, d = spars.model, mujoco.MjData(spars.model)
+    d.qpos[2], d.qpos[3] = 100.0, 1.0
+    mujoco.mj_kinematics(m, d)
+    for lin in ([30.0, 0, 0], [0, 0, -30.0], [20.0, 5.0, 20.0]):
+        lin = np.array(lin)
+        speed = np.linalg.norm(lin)
+        base = _wrench_at(c, free, lin, np.zeros(3))
+        w = _wrench_at(spars, on, lin, np.zeros(3))
+        np.testing.assert_array_equal(w[1], base[1])  # the fuselage's eqs. 7-10
+        np.testing.assert_allclose(base[2:], 0.0, atol=1e-12)  # off: the wings feel nothing
+        for side in "LR":
+            for i, seg in enumerate(c.genome.segments):
+                b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{side}{i}")
+                axis = d.xmat[b].reshape(3, 3)[:, 2]
+                sin_theta = np.linalg.norm(np.cross(axis, lin)) / speed
+                area = 2 * r * seg.length * sin_theta + math.pi * r**2
+                np.testing.assert_allclose(w[b, :3], -alpha_n * area * speed * lin,
+                                           rtol=1e-12, atol=1e-12)
+                np.testing.assert_allclose(w[b, 3:], 0.0, atol=1e-9)  # at its centre
+
+
 # ------------------------------------------------------------ whole creature
 def random_state(model: mujoco.MjModel, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
     """Joint angles within their ranges, any orientation, flight-like speeds."""

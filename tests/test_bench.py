@@ -96,6 +96,35 @@ def test_pyloop_aero_wrench_matches_the_cores_at_random_states(creatures):
             np.testing.assert_allclose(d.xfrc_applied, ref, rtol=0, atol=1e-12 * scale)
 
 
+def test_pyloop_spars_that_feel_air_match_the_cores():
+    """aero.spar_drag: the oracle's spars (from the genome) and the core's (from
+    the compiled capsules), at random states and over a 2 s flight."""
+    cfg = Config()
+    cfg.aero.spar_drag = True
+    c = develop(random_genome(np.random.default_rng(4), cfg.genome, segments=7), cfg)
+    m, pl, g = c.model, pyloop.plan(c), c.genome
+    assert len(pl.cylinders) == 1 + 2 * len(g.segments)
+    params = episode_settings(cfg).aero
+    rng = np.random.default_rng(5)
+    d = mujoco.MjData(m)
+    for _ in range(5):
+        d.qpos[:] = 0.0
+        d.qpos[2], d.qpos[3:7] = 1000.0, rng.normal(size=4) / 2 + [1, 0, 0, 0]
+        d.qpos[3:7] /= np.linalg.norm(d.qpos[3:7])
+        d.qpos[7:] = rng.uniform(-0.5, 0.5, size=m.nq - 7)
+        d.qvel[:] = rng.normal(size=m.nv) * 3
+        d.qvel[:3] += [50.0, 0.0, -5.0]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        pyloop.apply_aero(m, d, params, pl)
+        ref = _core.aero_wrench(c.core, d.qpos.copy(), d.qvel.copy(), params, g.tail.bend,
+                                0.0, g.tail.spread)
+        np.testing.assert_allclose(d.xfrc_applied, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    s = episode_settings(cfg, steps=40)
+    _same(pyloop.run_episode(c, s), fly([c], s)[0], rtol=1e-6)
+
+
 def _same(a, b, rtol: float) -> None:
     assert a.end_reason == b.end_reason
     assert a.steps == b.steps

@@ -92,6 +92,10 @@ class AeroConfig:
     # along its normal at rest, so stacked films lift once (docs/model.md, "Film
     # shielding"); off: the paper's sum over every triangle
     film_shielding: bool = False
+    # research option: each wing spar feels eqs. 7-10 as the fuselage does (its
+    # capsule's drag and rotational damping, C_D body_cd); off: the paper's spars,
+    # which feel no air (docs/model.md, "Wings")
+    spar_drag: bool = False
 
 
 @dataclass

@@ -367,6 +367,11 @@ def creature_spec(genome: Genome, cfg: Config, model: mujoco.MjModel, films: lis
     spec.film_body = [f.body for f in films]
     spec.film_subdivisions = cfg.aero.film_subdivisions
     spec.film_shielding = cfg.aero.film_shielding
+    if cfg.aero.spar_drag:  # every wing body's capsule, as compiled (size: radius, half-length)
+        spars = [g for g in range(model.ngeom) if model.geom_bodyid[g] > spec.fuselage_body]
+        spec.spar_body = model.geom_bodyid[spars].tolist()
+        spec.spar_radius = model.geom_size[spars, 0].tolist()
+        spec.spar_length = (2.0 * model.geom_size[spars, 1]).tolist()
     spec.act_qposadr = model.jnt_qposadr[joints].tolist()
     spec.act_dofadr = model.jnt_dofadr[joints].tolist()
     spec.act_amplitude = np.asarray(amplitudes, dtype=np.float64).tolist()

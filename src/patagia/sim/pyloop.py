@@ -55,8 +55,9 @@ class Plan:
     mass: float            # kg
     patches: Patches       # film patches then the two tail sub-fans
     fuselage_body: int
-    fuselage_radius: float
-    fuselage_length: float
+    # eqs. 7-10's cylinders: (body, radius, length, body axis), the fuselage (x)
+    # first, then with aero.spar_drag each wing spar (z)
+    cylinders: list[tuple[int, float, float, int]]
 
 
 def subdivide_triangle(body: int, v: np.ndarray, n: int) -> Patches:
@@ -121,8 +122,21 @@ def plan(creature: Creature) -> Plan:
                 tau_max=creature.tau_max,
                 points=np.array(points, dtype=float).reshape(len(joints), -1),
                 cycle=g.cycle, mass=creature.mass, patches=Patches.concat(parts),
-                fuselage_body=creature.fuselage_body, fuselage_radius=g.body_radius,
-                fuselage_length=g.body_length)
+                fuselage_body=creature.fuselage_body,
+                cylinders=[(creature.fuselage_body, g.body_radius, g.body_length, 0)]
+                + _spars(creature))
+
+
+def _spars(creature: Creature) -> list[tuple[int, float, float, int]]:
+    """With aero.spar_drag each wing segment's spar, from the genome: side L
+    and R, segment i is body L{i} / R{i}, a capsule of the genome's wing radius
+    and the segment's length along its body's z."""
+    cfg, m = creature.config, creature.model
+    if not cfg.aero.spar_drag:
+        return []
+    return [(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{side}{i}"),
+             cfg.genome.wing_radius, s.length, 2)
+            for side in "LR" for i, s in enumerate(creature.genome.segments)]
 
 
 def controller(points: np.ndarray, cycle: float, t: float) -> np.ndarray:
@@ -217,23 +231,23 @@ def apply_aero(m: mujoco.MjModel, d: mujoco.MjData, p: _core.AeroParams, pl: Pla
                          point_velocities(m, d, pt.body, center))
     torque = np.cross(center - d.xipos[pt.body], force)  # r x F
     np.add.at(d.xfrc_applied, pt.body, np.hstack([force, torque]))
-    # eqs. 7-10: linear and angular resistance of the fuselage cylinder
+    # eqs. 7-10: linear and angular resistance of each cylinder
     alpha_n = 0.5 * p.rho * p.body_cd
-    radius, length = pl.fuselage_radius, pl.fuselage_length
-    mat = d.xmat[fb].reshape(3, 3)
-    vel = point_velocities(m, d, np.array([fb]), d.xipos[fb][None])[0]
-    speed = math.sqrt(vel @ vel)
-    f = d.xfrc_applied[fb]
-    if speed > 1e-12:
-        c = np.cross(mat[:, 0], vel)
-        sin_theta = math.sqrt(c @ c) / speed
-        area = 2.0 * radius * length * sin_theta + math.pi * radius * radius  # eq. 7
-        f[:3] -= alpha_n * area * speed * vel
-    w = mat.T @ d.cvel[fb, :3]
-    h = 0.5 * length + radius
-    k_tumble = alpha_n * radius * h**4                                   # eqs. 8-9
-    k_spin = 0.5 * alpha_n * (length + 2.0 * radius) * radius**4         # eq. 10
-    f[3:] += mat @ (-np.array([k_spin, k_tumble, k_tumble]) * w * np.abs(w))
+    for b, radius, length, axis in pl.cylinders:
+        mat = d.xmat[b].reshape(3, 3)
+        vel = point_velocities(m, d, np.array([b]), d.xipos[b][None])[0]
+        speed = math.sqrt(vel @ vel)
+        f = d.xfrc_applied[b]
+        if speed > 1e-12:
+            c = np.cross(mat[:, axis], vel)
+            sin_theta = math.sqrt(c @ c) / speed
+            area = 2.0 * radius * length * sin_theta + math.pi * radius * radius  # eq. 7
+            f[:3] -= alpha_n * area * speed * vel
+        w = mat.T @ d.cvel[b, :3]
+        h = 0.5 * length + radius
+        k = np.full(3, alpha_n * radius * h**4)                            # eqs. 8-9
+        k[axis] = 0.5 * alpha_n * (length + 2.0 * radius) * radius**4      # eq. 10
+        f[3:] += mat @ (-k * w * np.abs(w))
 
 
 def _diverged(d: mujoco.MjData) -> bool:
