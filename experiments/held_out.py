@@ -1,11 +1,12 @@
 """Fly a trained brain on held-out random paths and on the built-in paths.
 
-The held-out paths are `random_path(default_rng([10000, i]), difficulty)`,
-i = 0..N-1, tilted at the brain's own `stage2.path_glide_ratio`: `patagia
-train --paths random:K` draws its paths from `default_rng([seed, generation,
-2])`, so no training run sees them. Each flight is flown as `patagia simulate
-CREATURE --brain BRAIN --path FILE` would fly it (the brain's own config, its
-stage2.steps, ending at the path's end). Prints one row per path and a summary
+The held-out paths are `paths.held_out_path(i, difficulty)` (random paths of
+the seeds [10000, i]), i = 0..N-1, tilted at the brain's own
+`stage2.path_glide_ratio`: `patagia train --paths random:K` draws its paths
+from `default_rng([seed, generation, 2])`, so no training run sees them.
+Each flight is flown as `patagia simulate CREATURE --brain BRAIN --path FILE`
+would fly it (the brain's own config, its stage2.steps, ending at the path's
+end). Prints one row per path and a summary
 (completed: completion >= 0.95), and writes a figure of every flight against
 its path (top view and height) to look at.
 
@@ -21,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from patagia.model.config import Config
-from patagia.model.paths import BUILTIN_NAMES, builtin, random_path
+from patagia.model.paths import BUILTIN_NAMES, builtin, held_out_path
 from patagia.runs import brain_config, load_brain
 from patagia.sim.develop import develop
 from patagia.sim.flight import fly_one
@@ -41,8 +42,7 @@ def main() -> None:
     brain = load_brain(a.brain, cfg)
     creature = develop(brain.genome, cfg)
     glide = cfg.stage2.path_glide_ratio
-    paths = [random_path(np.random.default_rng([10000, i]), a.difficulty, glide_ratio=glide)
-             for i in range(a.n)]
+    paths = [held_out_path(i, a.difficulty, glide) for i in range(a.n)]
     names = [f"held-out {i}" for i in range(a.n)]
     if a.builtins:
         paths += [builtin(n, glide) for n in BUILTIN_NAMES]

@@ -242,6 +242,13 @@ def random_path(rng: np.random.Generator, difficulty: float = 0.5, length: float
     return FlightPath(f"random-d{difficulty:g}", _glide(t.array(), glide_ratio))
 
 
+def held_out_path(i: int, difficulty: float = 0.5, glide_ratio: float = 6.0) -> FlightPath:
+    """Held-out random path i: `random_path` from the seed [10000, i], which no
+    training draws (`generation_paths` seeds [seed, generation, 2]). The
+    generalisation figures of benchmarks/RESULTS.md fly i = 0..19 at 0.5."""
+    return random_path(np.random.default_rng([10000, i]), difficulty, glide_ratio=glide_ratio)
+
+
 def resolve(spec: str, glide_ratio: float = 6.0) -> FlightPath:
     """A built-in name or a path file."""
     if spec in BUILTIN_NAMES:
