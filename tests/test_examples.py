@@ -50,6 +50,7 @@ EXAMPLE_COURSE_BRAINS = [
     ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", 12.7),
     ("default_seed12.json", "default_seed12_course_brain.json", 4.07),
     ("default_seed12_w15.json", "default_seed12_w15_course_brain.json", 4.85),
+    ("default_seed13_w15.json", "default_seed13_w15_course_brain.json", 3.90),
 ]
 
 
@@ -70,3 +71,35 @@ def test_example_course_brains_fly_the_course_as_recorded(creature, brain, recor
     assert m["completion"] >= 0.99 and not m["heading_failure"]
     assert m["end_reason"] == "path_end"
     assert abs(m["mean_path_distance"] - recorded) < 1.0
+
+
+# The random-path brain kept in examples/ (examples/README.md): (creature, brain,
+# held-out paths completed, their mean distance), as benchmarks/RESULTS.md gives.
+EXAMPLE_RANDOM_PATH_BRAINS = [
+    ("default_seed13_w15.json", "default_seed13_w15_random2_brain.json", 20, 3.36),
+]
+
+
+@pytest.mark.parametrize("creature,brain,completed,recorded", EXAMPLE_RANDOM_PATH_BRAINS)
+def test_example_random_path_brains_fly_the_held_out_paths_as_recorded(creature, brain,
+                                                                      completed, recorded):
+    """The 20 held-out random paths (paths.held_out_path, which no training draws),
+    flown as experiments/held_out.py and `simulate` fly them: the brain's own config,
+    ending at each path's end. The same count completed, and their mean distance
+    within 1 m of the record (another CPU's libm, docs/model.md, "Reproducibility")."""
+    from patagia.model.paths import held_out_path
+    from patagia.runs import brain_config, load_brain
+    from patagia.sim.flight import fly_one
+
+    source = str(EXAMPLES / brain)
+    cfg = brain_config(source, Config())
+    assert cfg is not None  # the brain carries the config it was trained with
+    b = load_brain(source, cfg)
+    assert b.genome.to_dict() == Genome.load(EXAMPLES / creature).to_dict()
+    c = develop(b.genome, cfg)
+    glide = cfg.stage2.path_glide_ratio
+    metrics = [fly_one(c, cfg, None, b, held_out_path(i, 0.5, glide)).result.path_metrics()
+               for i in range(20)]
+    done = [m["mean_path_distance"] for m in metrics if m["completion"] >= 0.95]
+    assert len(done) == completed
+    assert abs(sum(done) / len(done) - recorded) < 1.0
