@@ -71,45 +71,15 @@ def test_pyloop_patches_equal_the_cores(creatures):
         np.testing.assert_array_equal(p.body, np.concatenate([films["body"], tail["body"]]))
 
 
-def test_pyloop_aero_wrench_matches_the_cores_at_random_states(creatures):
-    cfg = Config()
+def _aero_matches_the_cores_at_random_states(c, cfg: Config, rng: np.random.Generator) -> None:
+    """pyloop.apply_aero against the core's aero_wrench at 5 random flight states."""
     params = episode_settings(cfg).aero
-    rng = np.random.default_rng(3)
-    for c in creatures:
-        m, pl, g = c.model, pyloop.plan(c), c.genome
-        d = mujoco.MjData(m)
-        for _ in range(5):
-            d.qpos[:] = 0.0
-            d.qpos[2] = 1000.0
-            d.qpos[3:7] = rng.normal(size=4) / 2 + [1, 0, 0, 0]
-            d.qpos[3:7] /= np.linalg.norm(d.qpos[3:7])
-            d.qpos[7:] = rng.uniform(-0.5, 0.5, size=m.nq - 7)
-            d.qvel[:] = rng.normal(size=m.nv) * 3
-            d.qvel[:3] += [50.0, 0.0, -5.0]
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-            mujoco.mj_comVel(m, d)
-            pyloop.apply_aero(m, d, params, pl)
-            ref = _core.aero_wrench(c.core, d.qpos.copy(), d.qvel.copy(), params, g.tail.bend,
-                                    0.0, g.tail.spread)
-            scale = np.abs(ref).max()
-            np.testing.assert_allclose(d.xfrc_applied, ref, rtol=0, atol=1e-12 * scale)
-
-
-def test_pyloop_spars_that_feel_air_match_the_cores():
-    """aero.spar_drag: the oracle's spars (from the genome) and the core's (from
-    the compiled capsules), at random states and over a 2 s flight."""
-    cfg = Config()
-    cfg.aero.spar_drag = True
-    c = develop(random_genome(np.random.default_rng(4), cfg.genome, segments=7), cfg)
     m, pl, g = c.model, pyloop.plan(c), c.genome
-    assert len(pl.cylinders) == 1 + 2 * len(g.segments)
-    params = episode_settings(cfg).aero
-    rng = np.random.default_rng(5)
     d = mujoco.MjData(m)
     for _ in range(5):
         d.qpos[:] = 0.0
-        d.qpos[2], d.qpos[3:7] = 1000.0, rng.normal(size=4) / 2 + [1, 0, 0, 0]
+        d.qpos[2] = 1000.0
+        d.qpos[3:7] = rng.normal(size=4) / 2 + [1, 0, 0, 0]
         d.qpos[3:7] /= np.linalg.norm(d.qpos[3:7])
         d.qpos[7:] = rng.uniform(-0.5, 0.5, size=m.nq - 7)
         d.qvel[:] = rng.normal(size=m.nv) * 3
@@ -121,6 +91,22 @@ def test_pyloop_spars_that_feel_air_match_the_cores():
         ref = _core.aero_wrench(c.core, d.qpos.copy(), d.qvel.copy(), params, g.tail.bend,
                                 0.0, g.tail.spread)
         np.testing.assert_allclose(d.xfrc_applied, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_pyloop_aero_wrench_matches_the_cores_at_random_states(creatures):
+    rng = np.random.default_rng(3)
+    for c in creatures:
+        _aero_matches_the_cores_at_random_states(c, Config(), rng)
+
+
+def test_pyloop_spars_that_feel_air_match_the_cores():
+    """aero.spar_drag: the oracle's spars (from the genome) and the core's (from
+    the compiled capsules), at random states and over a 2 s flight."""
+    cfg = Config()
+    cfg.aero.spar_drag = True
+    c = develop(random_genome(np.random.default_rng(4), cfg.genome, segments=7), cfg)
+    assert len(pyloop.plan(c).cylinders) == 1 + 2 * len(c.genome.segments)
+    _aero_matches_the_cores_at_random_states(c, cfg, np.random.default_rng(5))
     s = episode_settings(cfg, steps=40)
     _same(pyloop.run_episode(c, s), fly([c], s)[0], rtol=1e-6)
 
