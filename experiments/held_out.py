@@ -6,9 +6,9 @@ the seeds [10000, i]), i = 0..N-1, tilted at the brain's own
 from `default_rng([seed, generation, 2])`, so no training run sees them.
 Each flight is flown as `patagia simulate CREATURE --brain BRAIN --path FILE`
 would fly it (the brain's own config, its stage2.steps, ending at the path's
-end). Prints one row per path and a summary
-(completed: completion >= 0.95), and writes a figure of every flight against
-its path (top view and height) to look at.
+end). Prints one row per path and a summary (completed: completion >= 0.95),
+and writes a figure of every flight against its path (top view and height) to
+look at.
 
     python experiments/held_out.py --brain RUN2 --out OUT [--n 20] [--builtins]
 """

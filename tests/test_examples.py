@@ -13,7 +13,10 @@ import pytest
 
 from patagia.model.config import Config
 from patagia.model.genome import Genome
+from patagia.model.paths import held_out_path
+from patagia.runs import brain_config, load_brain
 from patagia.sim.develop import develop
+from patagia.sim.flight import fly_one
 
 EXAMPLES = Path(__file__).parent.parent / "examples"
 
@@ -87,10 +90,6 @@ def test_example_random_path_brains_fly_the_held_out_paths_as_recorded(creature,
     flown as experiments/held_out.py and `simulate` fly them: the brain's own config,
     ending at each path's end. The same count completed, and their mean distance
     within 1 m of the record (another CPU's libm, docs/model.md, "Reproducibility")."""
-    from patagia.model.paths import held_out_path
-    from patagia.runs import brain_config, load_brain
-    from patagia.sim.flight import fly_one
-
     source = str(EXAMPLES / brain)
     cfg = brain_config(source, Config())
     assert cfg is not None  # the brain carries the config it was trained with
