@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from patagia import cli, runs
-from patagia.model.config import Config, preset
+from patagia.model.config import Config, ConfigError, preset
 from patagia.model.genome import Genome, random_genome
 from patagia.sim.episode import Result
 from patagia.sim.evaluate import Flight, LocalEvaluator
@@ -407,6 +407,44 @@ def test_energy_term_penalises_power_above_budget_and_steep_attitude():
     roll[100:120] = math.radians(90)  # 20 control steps = 1 s at 90°, 30° past the limit
     rolled = _flight(np.full(601, 1000.0), np.full(601, 50.0), roll)
     assert energy_term(rolled, _result(), cfg) == pytest.approx(-10.0 * math.radians(30))
+
+
+def test_energy_term_asks_for_a_wing_root_stroke_with_min_stroke():
+    """`stage1.min_stroke`: fitness lost per degree the largest root joint's
+    peak-to-peak, as flown from `settle` on, falls short of it; off by default."""
+    cfg = Config()
+    cfg.apply_overrides(["stage1.energy=true", "stage1.min_stroke=30", "stage1.stroke_weight=4"])
+    t = np.arange(601) * 0.05
+    flight = _flight(np.full(601, 1000.0), np.full(601, 50.0))
+    joints = np.zeros((601, 4))  # one segment a wing: L0 θ, ψ, R0 θ, ψ
+    flight["qpos"] = np.hstack([flight["qpos"], joints])
+    assert energy_term(flight, _result(), cfg) == pytest.approx(-4.0 * 30.0)
+    # 20° peak to peak on the right wing's θ from 5 s: 10° short
+    flight["qpos"][:, 9] = np.radians(10.0) * np.cos(2 * np.pi * t / 0.4)
+    assert energy_term(flight, _result(), cfg) == pytest.approx(-4.0 * 10.0)
+    # a larger stroke before `settle` does not count; 40° after it is enough
+    flight["qpos"][:40, 8] = np.radians(30.0) * np.sin(2 * np.pi * t[:40] / 0.4)
+    assert energy_term(flight, _result(), cfg) == pytest.approx(-4.0 * 10.0)
+    flight["qpos"][:, 7] = np.radians(20.0) * np.cos(2 * np.pi * t / 0.4)
+    assert energy_term(flight, _result(), cfg) == pytest.approx(0.0, abs=1e-9)
+    cfg.apply_overrides(["stage1.min_stroke=0"])
+    flight["qpos"][:, 7:] = 0.0
+    assert energy_term(flight, _result(), cfg) == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ConfigError, match="stage1.min_stroke"):
+        Config().apply_overrides(["stage1.min_stroke=30"])
+
+
+def test_root_columns_are_the_wing_root_joints_of_every_creature():
+    from patagia.sim.develop import develop
+    from patagia.sim.metrics import ROOT_JOINTS, root_columns
+
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        c = develop(random_genome(rng), Config())
+        m = c.model
+        qadr = m.jnt_qposadr[m.actuator_trnid[:, 0]]
+        names = list(c.joint_names)
+        assert root_columns(m.nq) == [int(qadr[names.index(j)]) for j in ROOT_JOINTS]
 
 
 def test_a_blow_up_loses_all_energy_height_under_the_energy_term():

@@ -161,6 +161,11 @@ class Stage1Config:
     attitude_limit: float = field(default=60 * DEG, metadata=_rng(0.0, math.pi))
     # fitness lost per radian·second of roll or pitch beyond the limit
     attitude_weight: float = field(default=20.0, metadata=_rng(0.0, 1e6))
+    # research option (0 = off, the paper): a wing-root stroke of at least this
+    # many degrees peak to peak from `settle` s on, as flown; fitness lost per
+    # degree short of it (docs/model.md, "Stage 1 fitness option")
+    min_stroke: float = field(default=0.0, metadata=_rng(0.0, 180.0))
+    stroke_weight: float = field(default=50.0, metadata=_rng(0.0, 1e6))
 
 
 @dataclass
@@ -374,6 +379,9 @@ class Config:
         if not 1 <= round(ratio) <= MAX_SUBSTEPS:
             raise ConfigError(f"sim.control_dt / sim.substep = {ratio:g}: expected 1 to "
                               f"{MAX_SUBSTEPS} substeps per control step")
+        if self.stage1.min_stroke > 0 and not self.stage1.energy:
+            raise ConfigError("stage1.min_stroke is part of the energy term: it needs "
+                              "stage1.energy = true")
         if self.stage1.energy and self.sim.gravity <= 0:
             raise ConfigError("stage1.energy = true needs sim.gravity > 0 (the energy height "
                               "z + v²/2g divides by it)")

@@ -27,6 +27,22 @@ STROKE_MIN = math.radians(0.1)  # rad: a root joint target's peak-to-peak below 
 ROOT_JOINTS = ("L0_theta", "L0_psi", "R0_theta", "R0_psi")  # the wing-root joints
 
 
+def root_columns(nq: int) -> list[int]:
+    """The qpos columns of ROOT_JOINTS in a creature's model of `nq` positions:
+    the free joint's 7, then one hinge per wing joint, the left wing's chain
+    (θ, ψ per segment) before the right's (develop.py)."""
+    half = (nq - 7) // 2
+    return [7, 8, 7 + half, 8 + half]
+
+
+def root_stroke(qpos: np.ndarray) -> float:
+    """Degrees: the largest peak-to-peak angle of a wing-root joint over the
+    rows of `qpos` (the stroke as flown)."""
+    if len(qpos) == 0:
+        return 0.0
+    return float(np.degrees(np.ptp(qpos[:, root_columns(qpos.shape[1])], axis=0).max()))
+
+
 # ------------------------------------------------------------ steady part
 def sound_rows(flight: Flight) -> int:
     """Rows recorded before the flight ended in a blow-up (all of them when it did not)."""
@@ -174,14 +190,12 @@ def flight_metrics(creature: Creature, flight: Flight) -> dict[str, Any]:
     None where there is no stroke (wingbeat_hz, strouhal)."""
     rows = steady_rows(flight)
     glide = steady_glide(flight)
-    m = creature.model
     names = list(creature.joint_names)
-    roots = [names.index(j) for j in ROOT_JOINTS if j in names]
-    qadr = m.jnt_qposadr[m.actuator_trnid[:, 0]]
-    angles = flight.qpos[rows][:, qadr[roots]]
+    roots = [names.index(j) for j in ROOT_JOINTS]
+    angles = flight.qpos[rows][:, root_columns(creature.model.nq)]
     targets = flight.joint_target[rows][:, roots]
     largest = int(np.argmax(np.ptp(angles, axis=0)))
-    amplitude = float(np.degrees(np.ptp(angles[:, largest])))
+    amplitude = root_stroke(flight.qpos[rows])
     wingbeat = strouhal = None
     if np.ptp(targets[:, largest]) >= STROKE_MIN:
         period = gait_period(targets[:, largest], creature.config.sim.control_dt,

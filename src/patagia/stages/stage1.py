@@ -27,6 +27,7 @@ from ..runs import RunDir, RunDirError, check_rng_state, write_atomic, write_tri
 from ..search.ga import Breeding, Variation, n_elites, next_generation
 from ..sim.evaluate import Evaluator, Flight, LocalEvaluator
 from ..sim.flight import FlightError
+from ..sim.metrics import root_stroke
 from ..sim.trim import measure_trim
 from .progress import Progress
 
@@ -61,13 +62,13 @@ def energy_term(recording: dict[str, np.ndarray] | None, result: Any, cfg: Confi
     """Optional term (DESIGN.md §2.5): energy height z + v²/2g gained from the
     settling time to the end (a glider loses its sink rate × time, level flight
     nothing; a flight that reaches the ground loses all of it), minus a soft
-    penalty on servo power above the budget and on roll or pitch beyond the
-    attitude limit. A flight that ends before settling is
-    scored from its start. A blow-up (`recording` None: no flight to score)
-    loses all the energy height it started with, and nothing else counts: its
-    last sound rows, speeding up towards the blow-up, would look like energy
-    gained, and a flight MuJoCo stopped with an error would be scored 0, far
-    above the creatures that fall."""
+    penalty on servo power above the budget, on roll or pitch beyond the
+    attitude limit and, with `min_stroke`, on a wing-root stroke short of it.
+    A flight that ends before settling is scored from its start. A blow-up
+    (`recording` None: no flight to score) loses all the energy height it
+    started with, and nothing else counts: its last sound rows, speeding up
+    towards the blow-up, would look like energy gained, and a flight MuJoCo
+    stopped with an error would be scored 0, far above the creatures that fall."""
     s, g = cfg.stage1, cfg.sim.gravity
     all_lost = -(cfg.sim.altitude + cfg.sim.speed ** 2 / (2.0 * g))
     if recording is None:
@@ -96,6 +97,8 @@ def energy_term(recording: dict[str, np.ndarray] | None, result: Any, cfg: Confi
         np.maximum(0.0, np.abs(pitch) - s.attitude_limit)
     excess = np.nan_to_num(excess[1:], nan=math.pi)
     term -= s.attitude_weight * float(excess.sum()) * cfg.sim.control_dt
+    if s.min_stroke > 0:
+        term -= s.stroke_weight * max(0.0, s.min_stroke - root_stroke(qpos[start:]))
     return term
 
 
