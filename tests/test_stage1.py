@@ -409,9 +409,10 @@ def test_energy_term_penalises_power_above_budget_and_steep_attitude():
     assert energy_term(rolled, _result(), cfg) == pytest.approx(-10.0 * math.radians(30))
 
 
-def test_energy_term_asks_for_a_wing_root_stroke_with_min_stroke():
-    """`stage1.min_stroke`: fitness lost per degree the largest root joint's
-    peak-to-peak, as flown from `settle` on, falls short of it; off by default."""
+def test_energy_term_asks_for_a_flapping_stroke_with_min_stroke():
+    """`stage1.min_stroke`: fitness lost per degree the larger wing-root θ
+    joint's peak-to-peak, as flown from `settle` on, falls short of it; off by
+    default."""
     cfg = Config()
     cfg.apply_overrides(["stage1.energy=true", "stage1.min_stroke=30", "stage1.stroke_weight=4"])
     t = np.arange(601) * 0.05
@@ -422,8 +423,10 @@ def test_energy_term_asks_for_a_wing_root_stroke_with_min_stroke():
     # 20° peak to peak on the right wing's θ from 5 s: 10° short
     flight["qpos"][:, 9] = np.radians(10.0) * np.cos(2 * np.pi * t / 0.4)
     assert energy_term(flight, _result(), cfg) == pytest.approx(-4.0 * 10.0)
-    # a larger stroke before `settle` does not count; 40° after it is enough
-    flight["qpos"][:40, 8] = np.radians(30.0) * np.sin(2 * np.pi * t[:40] / 0.4)
+    # a sweep (ψ) is not a flapping stroke, and a larger θ stroke before
+    # `settle` does not count; 40° of θ after it is enough
+    flight["qpos"][:, 8] = flight["qpos"][:, 10] = np.radians(30.0) * np.cos(2 * np.pi * t / 0.4)
+    flight["qpos"][:40, 7] = np.radians(30.0) * np.cos(2 * np.pi * t[:40] / 0.4)
     assert energy_term(flight, _result(), cfg) == pytest.approx(-4.0 * 10.0)
     flight["qpos"][:, 7] = np.radians(20.0) * np.cos(2 * np.pi * t / 0.4)
     assert energy_term(flight, _result(), cfg) == pytest.approx(0.0, abs=1e-9)
@@ -436,7 +439,7 @@ def test_energy_term_asks_for_a_wing_root_stroke_with_min_stroke():
 
 def test_root_columns_are_the_wing_root_joints_of_every_creature():
     from patagia.sim.develop import develop
-    from patagia.sim.metrics import ROOT_JOINTS, root_columns
+    from patagia.sim.metrics import FLAP_JOINTS, ROOT_JOINTS, root_columns
 
     rng = np.random.default_rng(5)
     for _ in range(6):
@@ -445,6 +448,8 @@ def test_root_columns_are_the_wing_root_joints_of_every_creature():
         qadr = m.jnt_qposadr[m.actuator_trnid[:, 0]]
         names = list(c.joint_names)
         assert root_columns(m.nq) == [int(qadr[names.index(j)]) for j in ROOT_JOINTS]
+        assert root_columns(m.nq, FLAP_JOINTS) == [int(qadr[names.index(j)])
+                                                   for j in ("L0_theta", "R0_theta")]
 
 
 def test_a_blow_up_loses_all_energy_height_under_the_energy_term():

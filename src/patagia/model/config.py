@@ -161,9 +161,10 @@ class Stage1Config:
     attitude_limit: float = field(default=60 * DEG, metadata=_rng(0.0, math.pi))
     # fitness lost per radian·second of roll or pitch beyond the limit
     attitude_weight: float = field(default=20.0, metadata=_rng(0.0, 1e6))
-    # research option (0 = off, the paper): a wing-root stroke of at least this
-    # many degrees peak to peak from `settle` s on, as flown; fitness lost per
-    # degree short of it (docs/model.md, "Stage 1 fitness option")
+    # research option (0 = off, the paper): a flapping stroke (the wing-root θ
+    # joints) of at least this many degrees peak to peak from `settle` s on, as
+    # flown; fitness lost per degree short of it (docs/model.md, "Stage 1
+    # fitness option")
     min_stroke: float = field(default=0.0, metadata=_rng(0.0, 180.0))
     stroke_weight: float = field(default=50.0, metadata=_rng(0.0, 1e6))
 

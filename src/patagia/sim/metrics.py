@@ -27,20 +27,25 @@ STROKE_MIN = math.radians(0.1)  # rad: a root joint target's peak-to-peak below 
 ROOT_JOINTS = ("L0_theta", "L0_psi", "R0_theta", "R0_psi")  # the wing-root joints
 
 
-def root_columns(nq: int) -> list[int]:
-    """The qpos columns of ROOT_JOINTS in a creature's model of `nq` positions:
-    the free joint's 7, then one hinge per wing joint, the left wing's chain
-    (θ, ψ per segment) before the right's (develop.py)."""
+FLAP_JOINTS = ("L0_theta", "R0_theta")  # the wing-root θ joints: flapping about the body axis
+
+
+def root_columns(nq: int, joints: tuple[str, ...] = ROOT_JOINTS) -> list[int]:
+    """The qpos columns of `joints` (of ROOT_JOINTS) in a creature's model of
+    `nq` positions: the free joint's 7, then one hinge per wing joint, the left
+    wing's chain (θ, ψ per segment) before the right's (develop.py)."""
     half = (nq - 7) // 2
-    return [7, 8, 7 + half, 8 + half]
+    column = dict(zip(ROOT_JOINTS, (7, 8, 7 + half, 8 + half), strict=True))
+    return [column[j] for j in joints]
 
 
-def root_stroke(qpos: np.ndarray) -> float:
-    """Degrees: the largest peak-to-peak angle of a wing-root joint over the
-    rows of `qpos` (the stroke as flown)."""
+def root_stroke(qpos: np.ndarray, joints: tuple[str, ...] = ROOT_JOINTS) -> float:
+    """Degrees: the largest peak-to-peak angle of the wing-root `joints` over
+    the rows of `qpos` (the stroke as flown)."""
     if len(qpos) == 0:
         return 0.0
-    return float(np.degrees(np.ptp(qpos[:, root_columns(qpos.shape[1])], axis=0).max()))
+    angles = qpos[:, root_columns(qpos.shape[1], joints)]
+    return float(np.degrees(np.ptp(angles, axis=0).max()))
 
 
 # ------------------------------------------------------------ steady part

@@ -27,7 +27,7 @@ from ..runs import RunDir, RunDirError, check_rng_state, write_atomic, write_tri
 from ..search.ga import Breeding, Variation, n_elites, next_generation
 from ..sim.evaluate import Evaluator, Flight, LocalEvaluator
 from ..sim.flight import FlightError
-from ..sim.metrics import root_stroke
+from ..sim.metrics import FLAP_JOINTS, root_stroke
 from ..sim.trim import measure_trim
 from .progress import Progress
 
@@ -98,7 +98,7 @@ def energy_term(recording: dict[str, np.ndarray] | None, result: Any, cfg: Confi
     excess = np.nan_to_num(excess[1:], nan=math.pi)
     term -= s.attitude_weight * float(excess.sum()) * cfg.sim.control_dt
     if s.min_stroke > 0:
-        term -= s.stroke_weight * max(0.0, s.min_stroke - root_stroke(qpos[start:]))
+        term -= s.stroke_weight * max(0.0, s.min_stroke - root_stroke(qpos[start:], FLAP_JOINTS))
     return term
 
 
