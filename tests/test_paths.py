@@ -352,13 +352,9 @@ def test_random_paths_are_seeded_and_difficulty_changes_them():
 def test_ideal_pursuit_of_the_target_cuts_a_circle_by_the_closed_form():
     """experiments/pursuit_floor.py flies the C++ target rule with an ideal follower;
     on a long circle it settles at R cos(L / R), L = |v| tau, inside the path."""
-    import importlib.util
-    from pathlib import Path as FilePath
+    from support.experiments import load
 
-    spec = importlib.util.spec_from_file_location(
-        "pursuit_floor", FilePath(__file__).parents[1] / "experiments" / "pursuit_floor.py")
-    pf = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(pf)
+    pf = load("pursuit_floor")
     radius, speed, tau, dt = 300.0, 30.0, 3.0, 0.01
     steady = pf.steady_part(pf.pursue(pf.circle(radius, turns=3.0), speed, tau, dt=dt), tau, dt)
     assert steady.std() < 0.01

@@ -123,3 +123,29 @@ def test_a_missing_creature_is_one_line_and_exit_2(capsys, tmp_path):
     assert cli.main(["tunnel", str(tmp_path / "none.json"), "--speed", "27"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "none.json" in err
+
+
+def test_flap_tunnel_sets_a_stroke_about_the_gaits_mean():
+    """experiments/flap_tunnel.py replaces the root θ controller by a stroke of
+    the given amplitude about its mean, at the given cycle, and the tunnel's
+    servos fly it."""
+    from support.experiments import load
+
+    ft = load("flap_tunnel")
+    g = Genome.load(EX / "energy_slow_seed1.json")
+    s = ft.with_stroke(g, 0.4, 0.3)
+    before, after = g.segments[0].theta_controller, s.segments[0].theta_controller
+    assert s.cycle == 0.3 and np.mean(after) == pytest.approx(np.mean(before))
+    assert np.ptp(after) == pytest.approx(0.4 * 1.5)  # cos at 0, 120, 240° (3 points)
+    assert s.segments[1:] == g.segments[1:] and g.segments[0].theta_controller == before
+    c = develop(s, CFG)
+    run = run_tunnel(c, CFG, 27.0, 0.0, seconds=1.0)
+    assert run.result.power_per_kg.mean > 1.0  # the servos work to stroke
+
+
+def test_the_front_keeps_the_gaits_no_other_beats_in_power_and_sink():
+    from support.experiments import load
+
+    front = load("sink_power_front").front
+    points = [(1.0, 5.0), (2.0, 4.0), (3.0, 6.0), (0.5, 7.0), (2.0, 4.5)]
+    assert front(points) == [3, 0, 1]
