@@ -16,7 +16,8 @@ costs `--power-weight` N per W/kg. Prints every generation's best, and the
 best gait's figures against the locked glide's; writes the best genome.
 
     python experiments/tunnel_gait_search.py GENOME --out BEST.json --speed 27 \
-        --pitch 5 [--generations 30] [--population 16] [--budget 200] [--set K=V ...]
+        --pitch 5 [--generations 30] [--population 16] [--budget 200] \
+        [--start-stroke AMPLITUDE CYCLE] [--set K=V ...]
 """
 
 from __future__ import annotations
@@ -68,6 +69,8 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=200.0)
     ap.add_argument("--power-weight", type=float, default=2.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--start-stroke", type=float, nargs=2, metavar=("AMPLITUDE", "CYCLE"),
+                    help="start from a root θ stroke (experiments/flap_tunnel.py) instead")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
     cfg = Config()
@@ -93,11 +96,16 @@ def main() -> None:
         r, t_eq = m
         return -t_eq + a.power_weight * max(0.0, r.power_per_kg.mean - a.budget)
 
-    x0 = gait_vector(genome, cycle)
+    start = genome
+    if a.start_stroke:
+        from flap_tunnel import with_stroke  # this script's neighbour in experiments/
+
+        start = with_stroke(genome, *a.start_stroke)
+    x0 = gait_vector(start, cycle)
     opt = CMAES(x0, a.sigma, a.population, a.seed)
     best_x, best_f = x0, cost(x0)
     print(f"locked: lift {locked.lift.mean:.0f} N, thrust {locked.thrust.mean:.1f} N, "
-          f"L/D {glide:.2f}, weight {locked.weight:.0f} N; own gait: cost {best_f:.1f}",
+          f"L/D {glide:.2f}, weight {locked.weight:.0f} N; start gait: cost {best_f:.1f}",
           flush=True)
     for gen in range(a.generations):
         xs = opt.ask()
