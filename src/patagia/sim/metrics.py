@@ -197,18 +197,18 @@ def flight_metrics(creature: Creature, flight: Flight) -> dict[str, Any]:
     glide = steady_glide(flight)
     names = list(creature.joint_names)
     roots = [names.index(j) for j in ROOT_JOINTS]
-    angles = flight.qpos[rows][:, root_columns(creature.model.nq)]
+    qpos = flight.qpos[rows]
+    angles = qpos[:, root_columns(creature.model.nq)]
     targets = flight.joint_target[rows][:, roots]
     largest = int(np.argmax(np.ptp(angles, axis=0)))
-    amplitude = root_stroke(flight.qpos[rows])
+    amplitude = root_stroke(qpos)
     wingbeat = strouhal = None
     if np.ptp(targets[:, largest]) >= STROKE_MIN:
         period = gait_period(targets[:, largest], creature.config.sim.control_dt,
                              *creature.config.genome.cycle)
         if period is not None:
             wingbeat = 1.0 / period
-            excursion = float(np.mean(np.ptp(wingtip_heights(creature, flight.qpos[rows]),
-                                             axis=0)))
+            excursion = float(np.mean(np.ptp(wingtip_heights(creature, qpos), axis=0)))
             strouhal = strouhal_number(wingbeat, excursion, glide.speed)
     return {"wingbeat_hz": _finite(wingbeat), "stroke_amplitude_deg": _finite(amplitude),
             "strouhal": _finite(strouhal), "steady_speed": _finite(glide.speed),
