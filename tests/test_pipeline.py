@@ -183,6 +183,7 @@ def test_the_structured_start_is_the_documented_network():
     w1, w2 = layout.split(law_weights(start_params(), g, layout))
     off, names = layout.offsets, g.joint_names
     mem_y, mem_x = 2 * names.index("L0_psi") + 1, 2 * names.index("R0_psi") + 1
+    mem_t = 2 * names.index("L0_theta") + 1
     expected1 = np.zeros_like(w1)
     expected1[3, off["in_gyro"] + 1] = expected1[4, off["in_gyro"]] = 2.0
     expected2 = np.zeros_like(w2)
@@ -196,7 +197,9 @@ def test_the_structured_start_is_the_documented_network():
         "o1": [(2, tail + 1, 0)], "c": [(1, 1, target + 2)], "d": [(1, 1, gyro)],
         "f": [(1, 1, gyro + 2)], "o2": [(2, tail, 1)], "k": [(1, 2, target + 1)],
         "o3": [(2, tail + 1, 2)], "q": [(1, 0, gyro + 1), (1, 0, prev + mem_y)],
-        "q2": [(1, 1, gyro), (1, 1, prev + mem_x)]}
+        "q2": [(1, 1, gyro), (1, 1, prev + mem_x)],
+        # the bearing rate: its memory unit (hidden 5 -> the L0_theta phase) and the roll unit
+        "r": [(1, 0, target + 1), (1, 0, prev + mem_t), (1, 5, target + 1), (2, mem_t, 5)]}
     from patagia.model.structured import PARAM_NAMES
 
     for i, name in enumerate(PARAM_NAMES):
@@ -232,12 +235,59 @@ def test_the_structured_law_flies_the_shipped_slow_course_brain_exactly():
     assert flown[0].completion == flown[1].completion
 
 
-def test_the_structured_law_needs_five_hidden_units():
+def test_the_structured_law_needs_six_hidden_units():
     from patagia.model.brain import BrainError
 
     g = random_genome(np.random.default_rng(0), segments=4)
     with pytest.raises(BrainError, match="hidden units"):
-        law_weights(start_params(), g, Layout(g.n_dofs, 4))
+        law_weights(start_params(), g, Layout(g.n_dofs, 5))
+    law_weights(start_params(), g, Layout(g.n_dofs, 6))
+
+
+def test_a_law_from_before_the_bearing_rate_is_the_law_at_r_zero():
+    """Brains trained before the bearing rate keep 12 parameters: they give the
+    same weights as the 13 with r = 0, bit for bit, and any other length is refused."""
+    from patagia.model.brain import BrainError
+    from patagia.model.structured import N_PARAMS_BEFORE_RATE, full_params
+
+    g = Genome.load(EX / "energy_slow_seed1.json")
+    layout = Layout.for_genome(g, 1.0)
+    old = np.random.default_rng(3).normal(size=N_PARAMS_BEFORE_RATE)
+    assert np.array_equal(law_weights(old, g, layout),
+                          law_weights(np.append(old, 0.0), g, layout))
+    assert np.array_equal(full_params(old), np.append(old, 0.0))
+    with pytest.raises(BrainError, match="13 parameters"):
+        law_weights(np.zeros(11), g, layout)
+    # every shipped course brain was trained before the bearing rate: its law of 12
+    # still gives its weights
+    for name in ("energy_slow_seed1_course_brain", "default_seed12_w15_course_brain"):
+        b = Brain.load(EX / f"{name}.json")
+        assert b.law is not None and b.law.size == N_PARAMS_BEFORE_RATE
+        assert np.array_equal(law_weights(b.law, b.genome, b.layout), b.weights), name
+
+
+def test_the_bearing_memory_holds_the_bearing_one_step_ago():
+    """Hidden unit 5 passes target y through two bipolar sigmoids into the left
+    root θ phase output: read back next step it is BEARING_MEMORY × the bearing
+    to within 1% over the bearings a flight sees (|y| ≤ 2, 100 m at the 0.02 scale)."""
+    from patagia.model.structured import BEARING_MEMORY, PARAM_NAMES
+
+    g = Genome.load(EX / "energy_slow_seed1.json")
+    layout = Layout.for_genome(g, 1.0)
+    p = start_params()
+    p[PARAM_NAMES.index("r")] = 1.0
+    w1, w2 = layout.split(law_weights(p, g, layout))
+    off = layout.offsets
+    mem_t = off["out_wing"] + 2 * g.joint_names.index("L0_theta") + 1
+
+    def bipolar(x):
+        return 2.0 / (1.0 + np.exp(-x)) - 1.0
+
+    for y in np.linspace(-2.0, 2.0, 41):
+        x = np.zeros(layout.n_in)
+        x[off["in_target"] + 1] = y
+        held = bipolar(w2 @ bipolar(w1 @ x))[mem_t]  # an output, read back as an input
+        assert abs(held - BEARING_MEMORY * y) <= 0.01 * BEARING_MEMORY * abs(y) + 1e-15
 
 
 def test_genome_joint_names_are_developments():

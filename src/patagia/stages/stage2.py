@@ -28,7 +28,7 @@ from ..model.config import Config, Stage2Config
 from ..model.curriculum import Phase, phase_at, phases
 from ..model.genome import Genome
 from ..model.paths import FlightPath, generation_paths, resolve
-from ..model.structured import law_weights, start_params
+from ..model.structured import N_PARAMS_BEFORE_RATE, full_params, law_weights, start_params
 from ..model.trim import Trim, stage2_settings
 from ..runs import RunDir, RunDirError, check_rng_state, read_train_meta, read_trim, write_atomic
 from ..search.cmaes import CMAES
@@ -193,7 +193,7 @@ def _start(st: Stage2Config, genome: Genome, layout: Layout, init: Brain | None
             raise BrainError("--init: that brain has no structured parameters (it was not "
                              "trained by the structured search): train on with --set "
                              "stage2.search=full --set stage2.optimizer=ga")
-        return init.law
+        return full_params(init.law)  # a law from before the bearing rate goes on at r = 0
     if init is not None:
         return init.weights
     if st.init == "structured":
@@ -275,6 +275,9 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
     layout = trainer.layout
     structured = st.search == "structured"
     dims = len(start_params()) if structured else layout.n_weights
+    if structured and resume and r.start is not None and \
+            r.start.shape == (N_PARAMS_BEFORE_RATE,):
+        dims = N_PARAMS_BEFORE_RATE  # a run begun before the bearing rate goes on without it
     x0 = np.zeros(dims) if r.start is None else r.start
     if x0.shape != (dims,):
         raise RunDirError(f"{run.path / 'train.json'}: init has {x0.size} values, "
