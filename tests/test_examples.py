@@ -50,7 +50,7 @@ def test_example_brains_load_and_belong_to_an_example_genome(name):
 # The course brain kept in examples/, made by `patagia train` (examples/README.md):
 # (creature, brain, mean distance recorded there and in benchmarks/RESULTS.md).
 EXAMPLE_COURSE_BRAINS = [
-    ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", 12.7),
+    ("energy_slow_seed1.json", "energy_slow_seed1_course_brain.json", 5.45),
     ("default_seed12.json", "default_seed12_course_brain.json", 4.07),
     ("default_seed12_w15.json", "default_seed12_w15_course_brain.json", 4.85),
     ("default_seed13_w15.json", "default_seed13_w15_course_brain.json", 3.90),
@@ -80,6 +80,7 @@ def test_example_course_brains_fly_the_course_as_recorded(creature, brain, recor
 # held-out paths completed, their mean distance), as benchmarks/RESULTS.md gives.
 EXAMPLE_RANDOM_PATH_BRAINS = [
     ("default_seed13_w15.json", "default_seed13_w15_random2_brain.json", 20, 3.36),
+    ("energy_slow_seed1.json", "energy_slow_seed1_random2_brain.json", 19, 2.68),
 ]
 
 

@@ -258,12 +258,15 @@ def test_a_law_from_before_the_bearing_rate_is_the_law_at_r_zero():
     assert np.array_equal(full_params(old), np.append(old, 0.0))
     with pytest.raises(BrainError, match="13 parameters"):
         law_weights(np.zeros(11), g, layout)
-    # every shipped course brain was trained before the bearing rate: its law of 12
-    # still gives its weights
-    for name in ("energy_slow_seed1_course_brain", "default_seed12_w15_course_brain"):
-        b = Brain.load(EX / f"{name}.json")
-        assert b.law is not None and b.law.size == N_PARAMS_BEFORE_RATE
-        assert np.array_equal(law_weights(b.law, b.genome, b.layout), b.weights), name
+    # every shipped brain of the structured search gives its weights from its law,
+    # those trained before the bearing rate (12 values) as well as after (13)
+    sizes = set()
+    for path in sorted(EX.glob("*_brain.json")):
+        b = Brain.load(path)
+        if b.law is not None:
+            sizes.add(b.law.size)
+            assert np.array_equal(law_weights(b.law, b.genome, b.layout), b.weights), path.name
+    assert sizes == {N_PARAMS_BEFORE_RATE, N_PARAMS}
 
 
 def test_the_bearing_memory_holds_the_bearing_one_step_ago():
