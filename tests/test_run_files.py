@@ -271,6 +271,35 @@ def test_a_stage2_run_killed_in_generation_0_resumes_to_the_same_result(
     _same_run(tmp_path / "cut", tmp_path / "ref")
 
 
+def test_a_structured_run_begun_before_the_bearing_rate_resumes_with_twelve_gains(
+        runs, tmp_path: Path) -> None:
+    """A structured run whose train.json starts from 12 values (made before the
+    bearing rate, docs/model.md "Stage 2: the structured start") resumes with the
+    12 it was started with, not today's 13: its brain's law has 12 and its weights
+    are that law's (r = 0)."""
+    from patagia.model.brain import Brain
+    from patagia.model.structured import N_PARAMS, N_PARAMS_BEFORE_RATE, law_weights
+
+    (tmp_path / "g.json").write_text((ROOT / "examples" / "energy_slow_seed1.json").read_text())
+    flags = ["--creature", "g.json", "--path", "left", "--seed", "3", "--quiet",
+             "--set", "stage2.population=4", "--set", "stage2.generations=2",
+             "--set", "stage2.steps=40"]
+    assert patagia("train", "--out", "new", *flags, cwd=tmp_path).returncode == 0
+    assert Brain.load(tmp_path / "new" / "best.json").law.size == N_PARAMS
+    assert patagia("train", "--out", "old", *flags, cwd=tmp_path).returncode == 0
+    run = tmp_path / "old"
+    _killed_in_generation_0(run, keep_generation_0=False)
+    meta = json.loads((run / "train.json").read_text())
+    assert meta["init"] == [0.0] * N_PARAMS
+    meta["init"] = [0.0] * N_PARAMS_BEFORE_RATE
+    (run / "train.json").write_text(json.dumps(meta))
+    done = patagia("train", "--out", "old", "--resume", "--quiet", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    brain = Brain.load(run / "best.json")
+    assert brain.law.size == N_PARAMS_BEFORE_RATE
+    assert (law_weights(brain.law, brain.genome, brain.layout) == brain.weights).all()
+
+
 def test_a_run_with_a_later_generation_and_no_checkpoint_is_not_restarted(
         runs, tmp_path: Path) -> None:
     """Only a run that never finished a generation past 0 starts again: one with
