@@ -67,9 +67,11 @@ def law_weights(params: np.ndarray, genome: Genome, layout: Layout) -> np.ndarra
     target, gyro, prev = off["in_target"], off["in_gyro"], off["in_previous"]
     names = genome.joint_names
     bend, twist = off["out_tail"], off["out_tail"] + 1
-    # the phase output of each root ψ joint (outputs: scaling, phase per joint)
-    mem_y = off["out_wing"] + 2 * names.index("L0_psi") + 1
-    mem_x = off["out_wing"] + 2 * names.index("R0_psi") + 1
+
+    def phase_output(joint: str) -> int:  # the wing outputs: scaling, phase per joint
+        return off["out_wing"] + 2 * names.index(joint) + 1
+
+    mem_y, mem_x = phase_output("L0_psi"), phase_output("R0_psi")  # the root ψ joints'
     w1 = np.zeros((layout.n_hidden, layout.n_in))
     w2 = np.zeros((layout.n_out, layout.n_hidden))
     w1[0, target + 1], w1[0, gyro + 1] = a, b + q * RATE
@@ -83,7 +85,7 @@ def law_weights(params: np.ndarray, genome: Genome, layout: Layout) -> np.ndarra
     w2[twist, 2] = o3 * OUTPUT_SCALE
     w2[mem_y, 3] = w2[mem_x, 4] = MEMORY_GAIN
     if r != 0.0:  # the bearing rate, from the bearing one step ago (hidden 5)
-        mem_t = off["out_wing"] + 2 * names.index("L0_theta") + 1
+        mem_t = phase_output("L0_theta")
         w1[5, target + 1] = MEMORY_GAIN * BEARING_MEMORY
         w2[mem_t, 5] = MEMORY_GAIN
         w1[0, target + 1] += r * RATE
