@@ -22,12 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from patagia.model.config import Config
-from patagia.model.paths import BUILTIN_NAMES, builtin, held_out_path
+from patagia.model.paths import BUILTIN_NAMES, FOLLOWED, builtin, held_out_path
 from patagia.runs import brain_config, load_brain
 from patagia.sim.develop import develop
 from patagia.sim.flight import fly_one
-
-DONE = 0.95
 
 
 def main() -> None:
@@ -59,7 +57,7 @@ def main() -> None:
         flights.append(f)
         print(json.dumps(rows[-1]), flush=True)
     held = rows[:a.n]
-    done = [r for r in held if r["completion"] >= DONE]
+    done = [r for r in held if r["completion"] >= FOLLOWED]
     summary = {"held_out": a.n, "completed": len(done),
                "mean_distance_all": float(np.mean([r["mean_distance"] for r in held])),
                "mean_distance_completed": float(np.mean([r["mean_distance"] for r in done]))

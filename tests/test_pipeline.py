@@ -47,6 +47,7 @@ PAPER = {
     "stage2.objective": "paper", "stage2.gyro": "rate", "stage2.target_time": 1.0,
     "stage2.path_glide_ratio": 6.0, "stage2.init": "zero", "stage2.search": "full",
     "stage2.curriculum": False, "stage2.from_trim": False, "stage2.tail_motion_weight": 0.0,
+    "stage2.validation_paths": 0,
 }
 
 

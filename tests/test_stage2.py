@@ -926,3 +926,67 @@ def test_evaluations_combine_as_means_and_the_worst_group():
     np.testing.assert_array_equal(m.completion, [0.75, 0.5])
     np.testing.assert_array_equal(m.mean_distance, [3.0, 5.0])
     assert m.groups == ["heading_failure", "blowup"]
+
+
+# ------------------------------------------- validation of the kept brain
+def test_validation_paths_are_drawn_from_seeds_no_training_or_held_out_path_uses():
+    from patagia.model.paths import held_out_path, validation_paths
+
+    cfg = Config()
+    val = validation_paths(cfg, 0, 5)
+    assert [p.waypoints.tolist() for p in validation_paths(cfg, 0, 5)] == \
+        [p.waypoints.tolist() for p in val]
+    others = [p for g in range(200) for p in generation_paths("random:2", cfg, 0, g)]
+    others += [held_out_path(i) for i in range(20)]
+    for p in val:
+        assert not any(q.waypoints.shape == p.waypoints.shape
+                       and np.allclose(q.waypoints, p.waypoints) for q in others)
+
+
+def test_a_random_paths_run_keeps_the_candidate_best_on_its_validation_paths(tmp_path,
+                                                                              creature):
+    """stage2.validation_paths: the kept brain is the validation's lowest score
+    among the last generations' bests, CMA-ES's mean and the search's best; it
+    is the one best.json holds, and 0 (the paper's) keeps the search's best."""
+    from patagia.model.paths import validation_paths
+    from patagia.stages.stage2 import VALIDATION_GENERATIONS, train
+
+    cfg = _small("cmaes", generations=3, validation_paths=3)
+    summary = train(cfg, creature.genome, "random:1", str(tmp_path / "v"), seed=3,
+                    progress=False)
+    report = json.loads((tmp_path / "v" / "validation.json").read_text())
+    assert report == summary["validation"] and report["paths"] == 3
+    names = [c["candidate"] for c in report["candidates"]]
+    assert names == [f"generation {g}" for g in range(min(3, VALIDATION_GENERATIONS))] + \
+        ["mean", "best"]
+    scores = [c["score"] for c in report["candidates"]]
+    assert report["kept"]["score"] == min(scores) == summary["best_fitness"]
+    # best.json is the kept candidate: flown again on the validation paths, the same figures
+    run = tmp_path / "v"
+    best = Brain.load(run / "best.json")
+    trainer = PathEvaluator(cfg, creature.genome)
+    ev, _ = trainer.evaluate([best.weights], validation_paths(cfg, 3, 3),
+                             report["check_time"])
+    assert ev.mean_distance[0] == pytest.approx(report["kept"]["mean_distance"], abs=1e-9)
+    assert ev.completion[0] == pytest.approx(report["kept"]["completion"], abs=1e-12)
+    # resumed when done, the same choice
+    again = train(cfg, creature.genome, "random:1", str(run), resume=True, progress=False)
+    assert again["validation"] == report
+    # without validation: the search's best, and no validation.json
+    plain = _small("cmaes", generations=3)
+    summary = train(plain, creature.genome, "random:1", str(tmp_path / "p"), seed=3,
+                    progress=False)
+    assert summary["validation"] is None and not (tmp_path / "p" / "validation.json").exists()
+    # ... the same search, so its best.json is the validated run's "best" candidate
+    by_search = next(c for c in report["candidates"] if c["candidate"] == "best")
+    ev, _ = trainer.evaluate([Brain.load(tmp_path / "p" / "best.json").weights],
+                             validation_paths(cfg, 3, 3), report["check_time"])
+    assert ev.mean_distance[0] == pytest.approx(by_search["mean_distance"], abs=1e-9)
+
+
+def test_a_fixed_path_run_is_not_validated(tmp_path, creature):
+    from patagia.stages.stage2 import train
+
+    summary = train(_small("cmaes", generations=2, validation_paths=3), creature.genome,
+                    "left", str(tmp_path / "f"), seed=3, progress=False)
+    assert summary["validation"] is None and not (tmp_path / "f" / "validation.json").exists()

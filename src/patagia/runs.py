@@ -15,6 +15,8 @@ Layout (JSON and CSV only, never pickle):
                              when the run is done; stage 2 reads it
   train.json                 stage 2: the creature, the paths, the seed (and the
                              path's waypoints, the start brain)
+  validation.json            stage 2 on random paths: the last generations' bests
+                             judged on other random paths, and the one kept as best
   plots/                     `patagia plot RUN`'s figures (made from the run, so
                              --overwrite removes them with it)
   .lock                      while a process runs it: its lock and process id
@@ -56,7 +58,7 @@ VERSION = 1
 # files and folders a run writes (the layout above); --overwrite removes only these
 RUN_FILES = ("meta.json", "config.toml", "history.csv", "checkpoint.json",
              "checkpoint.prev.json", "best.json", "best.xml", "init.json", "train.json",
-             "trim.json")
+             "trim.json", "validation.json")
 RUN_DIRS = ("generations", "plots")
 LOCK_FILE = ".lock"
 # a finished generation's file (gen_NNNN.json, more digits past 9999)

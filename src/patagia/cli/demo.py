@@ -21,7 +21,6 @@ BUDGETS = {
     "quick": ((8, 2, 60), (4, 2), 1.0),
 }
 OWN_PATH = "left"  # the demo's own stage 2: one turn, which a small search can learn
-FOLLOWED = 0.95  # completion of a path that counts as following it
 # the shipped creature and brain the demo shows where its budget bred no follower
 EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
 # (bred by the plain `patagia evolve --seed 12`, trained by the plain `patagia train`)
@@ -73,6 +72,8 @@ def demo(out: Path, quick: bool = False, seed: int = 1, workers: int = 2,
               "--seed", str(seed), "--workers", str(workers), "--quiet",
               "--set", f"stage2.population={p2}", "--set", f"stage2.generations={g2}",
               *flags])
+        from ..model.paths import FOLLOWED
+
         done = _completion(s2_dir)
         if done >= FOLLOWED:
             follower = (str(s1_dir), str(s2_dir), OWN_PATH)

@@ -86,6 +86,11 @@ def cmd_train(args: argparse.Namespace) -> int:
                     evaluator=evaluator, init=init, notes=notes)
     print(f"best path fitness {summary['best_fitness']:.6g} after {summary['generations']} "
           f"generations -> {args.out}/best.json")
+    if summary.get("validation"):
+        v = summary["validation"]
+        print(f"kept {v['kept']['candidate']}'s brain: {v['kept']['completed']} of {v['paths']} "
+              f"validation paths completed, mean distance {v['kept']['mean_distance']:.1f} m "
+              f"({args.out}/validation.json)")
     return 0
 
 

@@ -240,6 +240,10 @@ class Stage2Config:
     # objective + this x the tail's mean motion a control step (degrees of bend and
     # twist): the tail pose is set directly, at no cost, so a search may let it chatter
     tail_motion_weight: float = field(default=0.0, metadata=_rng(0.0, 1e6))
+    # on random:K, the brain kept is the one of the last generations' bests and
+    # CMA-ES's mean that scores best on this many other random paths (each
+    # generation's best was judged on only its own K); 0: the search's best, the paper's
+    validation_paths: int = field(default=0, metadata=_rng(0, 1000))
 
 
 @dataclass
@@ -404,7 +408,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                   "stage2.objective": "distance", "stage2.curriculum": True,
                   "stage2.from_trim": True, "stage2.gyro": "gravity",
                   "stage2.population": 24, "stage2.generations": 150,
-                  "stage2.tail_motion_weight": 5.0},
+                  "stage2.tail_motion_weight": 5.0, "stage2.validation_paths": 10},
     },
     "paper": {},
 }

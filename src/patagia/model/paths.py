@@ -271,6 +271,21 @@ def generation_paths(spec: str, cfg: Config, seed: int, generation: int) -> list
     return [resolve(spec, st.path_glide_ratio)]
 
 
+# the completion of a path at which it counts as followed (completed): the
+# figures of benchmarks/RESULTS.md, the demo, a run's validation
+FOLLOWED = 0.95
+
+
+def validation_paths(cfg: Config, seed: int, n: int) -> list[FlightPath]:
+    """The n random paths a run on random:K judges its kept brain on
+    (stage2.validation_paths): seeds [seed, i, 3], which neither training
+    (`generation_paths`, [seed, generation, 2]) nor the held-out paths
+    (`held_out_path`, [10000, i]) draw."""
+    st = cfg.stage2
+    return [random_path(np.random.default_rng([seed, i, 3]), st.random_difficulty,
+                        glide_ratio=st.path_glide_ratio) for i in range(n)]
+
+
 def parse_paths_spec(spec: str) -> str:
     if spec.startswith("random:"):
         tail = spec.split(":", 1)[1]

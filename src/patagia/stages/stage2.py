@@ -27,7 +27,7 @@ from ..model.brain import Brain, BrainError, Layout
 from ..model.config import Config, Stage2Config
 from ..model.curriculum import Phase, phase_at, phases
 from ..model.genome import Genome
-from ..model.paths import FlightPath, generation_paths, resolve
+from ..model.paths import FOLLOWED, FlightPath, generation_paths, resolve, validation_paths
 from ..model.structured import N_PARAMS_BEFORE_RATE, full_params, law_weights, start_params
 from ..model.trim import Trim, stage2_settings
 from ..runs import RunDir, RunDirError, check_rng_state, read_train_meta, read_trim, write_atomic
@@ -350,18 +350,75 @@ def train(cfg: Config, genome: Genome, paths_spec: str, out: str, seed: int = 0,
                                          "phase_start": [float(v) for v in x0]})
             bar.generation_done(generation - 1, _summary(row), row["seconds"])
     best_x, best_f = opt.best
+    validation = None
+    if st.validation_paths > 0 and _random_phase(r.plan[-1]) and generation > 0:
+        best_x, validation = _validate(opt, run, r.plan[-1], generation, cfg, r.seed, trainer,
+                                       weights, check_time, structured)
+        best_f = validation["kept"]["score"]
+        write_atomic(run.path / "validation.json", json.dumps(validation, indent=1) + "\n")
     brain(best_x).save(run.path / "best.json")
     from ..sim.develop import export_mjcf
 
     write_atomic(run.path / "best.xml", export_mjcf(genome, cfg))
     run.unlock()
-    return {"best_fitness": best_f, "generations": generation, "history": history}
+    return {"best_fitness": best_f, "generations": generation, "history": history,
+            "validation": validation}
+
+
+# the bests of this many last generations (of the last phase) are validated
+VALIDATION_GENERATIONS = 30
+
+
+def _random_phase(phase: Phase) -> bool:
+    return any(p.startswith("random:") for p in phase.paths)
+
+
+def _validate(opt: Optimizer, run: RunDir, last: Phase, generation: int, cfg: Config,
+              seed: int, trainer: PathEvaluator, weights, check_time: float,
+              structured: bool) -> tuple[np.ndarray, dict[str, Any]]:
+    """The brain a run on random paths keeps (stage2.validation_paths): of the
+    last VALIDATION_GENERATIONS generations' bests (their files), CMA-ES's mean
+    and the search's best, the one whose objective is lowest on the validation
+    paths (`paths.validation_paths`, drawn from seeds no training or held-out
+    path uses). Each generation's best was judged on only that generation's K
+    paths, so the search's best is partly the luck of its draw. Returns its
+    parameters and the report written to validation.json."""
+    st = cfg.stage2
+    names, xs = [], []
+    for g in range(max(last.start, generation - VALIDATION_GENERATIONS), generation):
+        try:
+            b = Brain.load(run.generation_path(g))
+        except BrainError as e:
+            raise RunDirError(f"{e} (needed to validate the run's last generations)") from None
+        x = b.law if structured else b.weights
+        if x is None or x.shape != opt.best[0].shape:
+            raise RunDirError(f"{run.generation_path(g)}: not a brain of this run's search")
+        names.append(f"generation {g}")
+        xs.append(x)
+    if isinstance(opt, CMAES):
+        names.append("mean")
+        xs.append(opt.mean)
+    names.append("best")
+    xs.append(opt.best[0])
+    paths = validation_paths(cfg, seed, st.validation_paths)
+    record = st.tail_motion_weight > 0
+    ev, results = trainer.evaluate([weights(x) for x in xs], paths, check_time, record=record)
+    score = objective(ev, st, tail_motion(results, len(paths)) if record else None)
+    completed = np.array([r.completion >= FOLLOWED for r in results]
+                         ).reshape(len(xs), len(paths)).sum(axis=1)
+    rows = [{"candidate": n, "score": float(score[i]), "completed": int(completed[i]),
+             "completion": float(ev.completion[i]), "mean_distance": float(ev.mean_distance[i])}
+            for i, n in enumerate(names)]
+    i = best_index(score)
+    return np.asarray(xs[i], dtype=np.float64), {
+        "paths": len(paths), "seeds": f"[{seed}, i, 3], i = 0..{len(paths) - 1}",
+        "check_time": check_time, "kept": rows[i], "candidates": rows}
 
 
 def _phase_best(opt: Optimizer, phase: Phase) -> np.ndarray:
     """Where the next phase starts: this one's best; on random paths, where each
     generation flies other paths, CMA-ES's mean instead of one lucky draw."""
-    if isinstance(opt, CMAES) and any(p.startswith("random:") for p in phase.paths):
+    if isinstance(opt, CMAES) and _random_phase(phase):
         return opt.mean
     return opt.best[0]
 
