@@ -11,6 +11,7 @@ and writes a figure of every flight against its path (top view and height) to
 look at.
 
     python experiments/held_out.py --brain RUN2 --out OUT [--n 20] [--builtins]
+        [--set sim.substep=0.0025]
 """
 
 from __future__ import annotations
@@ -35,8 +36,13 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=20)
     ap.add_argument("--difficulty", type=float, default=0.5)
     ap.add_argument("--builtins", action="store_true", help="also every built-in path")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="on top of the brain's config (e.g. sim.substep=0.0025, to check "
+                         "that a figure is converged)")
     a = ap.parse_args()
     cfg = brain_config(a.brain, Config()) or Config()
+    cfg.apply_overrides(a.set)
+    cfg.validate()
     brain = load_brain(a.brain, cfg)
     creature = develop(brain.genome, cfg)
     glide = cfg.stage2.path_glide_ratio

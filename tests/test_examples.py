@@ -13,7 +13,7 @@ import pytest
 
 from patagia.model.config import Config
 from patagia.model.genome import Genome
-from patagia.model.paths import held_out_path
+from patagia.model.paths import FOLLOWED, held_out_path
 from patagia.runs import brain_config, load_brain
 from patagia.sim.develop import develop
 from patagia.sim.flight import fly_one
@@ -100,6 +100,6 @@ def test_example_random_path_brains_fly_the_held_out_paths_as_recorded(creature,
     glide = cfg.stage2.path_glide_ratio
     metrics = [fly_one(c, cfg, None, b, held_out_path(i, 0.5, glide)).result.path_metrics()
                for i in range(20)]
-    done = [m["mean_path_distance"] for m in metrics if m["completion"] >= 0.95]
+    done = [m["mean_path_distance"] for m in metrics if m["completion"] >= FOLLOWED]
     assert len(done) == completed
     assert abs(sum(done) / len(done) - recorded) < 1.0
