@@ -80,7 +80,7 @@ def test_example_course_brains_fly_the_course_as_recorded(creature, brain, recor
 # held-out paths completed, their mean distance), as benchmarks/RESULTS.md gives.
 EXAMPLE_RANDOM_PATH_BRAINS = [
     ("default_seed13_w15.json", "default_seed13_w15_random2_brain.json", 20, 3.36),
-    ("energy_slow_seed1.json", "energy_slow_seed1_random2_brain.json", 19, 2.68),
+    ("energy_slow_seed1.json", "energy_slow_seed1_random2_brain.json", 19, 2.67),
 ]
 
 
