@@ -266,9 +266,14 @@ def generation_paths(spec: str, cfg: Config, seed: int, generation: int) -> list
     if spec.startswith("random:"):
         k = int(spec.split(":", 1)[1])
         rng = np.random.default_rng([seed, generation, 2])
-        return [random_path(rng, st.random_difficulty, glide_ratio=st.path_glide_ratio)
-                for _ in range(k)]
+        return [_stage2_random_path(cfg, rng) for _ in range(k)]
     return [resolve(spec, st.path_glide_ratio)]
+
+
+def _stage2_random_path(cfg: Config, rng: np.random.Generator) -> FlightPath:
+    """A random path as stage 2 draws them: the config's difficulty and slope."""
+    return random_path(rng, cfg.stage2.random_difficulty,
+                       glide_ratio=cfg.stage2.path_glide_ratio)
 
 
 # the completion of a path at which it counts as followed (completed): the
@@ -281,9 +286,7 @@ def validation_paths(cfg: Config, seed: int, n: int) -> list[FlightPath]:
     (stage2.validation_paths): seeds [seed, i, 3], which neither training
     (`generation_paths`, [seed, generation, 2]) nor the held-out paths
     (`held_out_path`, [10000, i]) draw."""
-    st = cfg.stage2
-    return [random_path(np.random.default_rng([seed, i, 3]), st.random_difficulty,
-                        glide_ratio=st.path_glide_ratio) for i in range(n)]
+    return [_stage2_random_path(cfg, np.random.default_rng([seed, i, 3])) for i in range(n)]
 
 
 def parse_paths_spec(spec: str) -> str:
