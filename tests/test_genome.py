@@ -150,3 +150,33 @@ def test_hollow_spars_weigh_their_solid_share_and_solid_is_the_papers_model():
     xml = build_xml(g, solid)
     assert xml.count("density=") == 1  # the default's only
     assert build_xml(g, hollow).count("density=") == 1 + 2 * len(g.segments)
+
+
+def test_elastic_wings_spring_each_joint_to_resonate_at_the_wingbeat():
+    """servo.elastic (a research option, docs/model.md "Servos"): every wing
+    joint gets a passive spring of stiffness elastic · I · (2π/cycle)², I the
+    servo's sizing inertia (kp = I ω²), resting at the joint's mean target;
+    the exported MJCF carries it, and off the MJCF has no spring at all."""
+    g = Genome.load(Path(__file__).parent.parent / "examples" / "energy_slow_seed1.json")
+    cfg = Config()
+    cfg.set("servo.elastic", 1.0)
+    c = develop(g, cfg)
+    m, joints = c.model, c.model.actuator_trnid[:, 0]
+    inertia = c.kp / cfg.servo.omega**2
+    np.testing.assert_allclose(np.sqrt(m.jnt_stiffness[joints] / inertia),
+                               2 * math.pi / g.cycle, rtol=1e-12)
+    rest = [a * np.mean(s.theta_controller if n.endswith("theta") else s.psi_controller)
+            for a, n, s in zip(c.amplitudes, c.joint_names,
+                               [g.segments[int(n.split("_")[0][1:])] for n in c.joint_names])]
+    np.testing.assert_allclose(m.qpos_spring[m.jnt_qposadr[joints]], rest, rtol=1e-12, atol=1e-15)
+    exported = mujoco.MjModel.from_xml_string(c.xml)
+    np.testing.assert_array_equal(exported.jnt_stiffness, m.jnt_stiffness)
+    np.testing.assert_array_equal(exported.qpos_spring, m.qpos_spring)
+    # the spring is MuJoCo's passive force −k (q − rest)
+    d = mujoco.MjData(m)
+    d.qpos[m.jnt_qposadr[joints]] = 0.1
+    mujoco.mj_forward(m, d)
+    k, q0 = m.jnt_stiffness[joints], m.qpos_spring[m.jnt_qposadr[joints]]
+    np.testing.assert_allclose(d.qfrc_spring[m.jnt_dofadr[joints]], -k * (0.1 - q0), rtol=1e-12)
+    off = develop(g, Config())
+    assert not off.model.jnt_stiffness.any() and "stiffness" not in off.xml

@@ -87,6 +87,31 @@ def test_a_sinusoidal_stroke_gives_the_frequency_amplitude_and_strouhal_it_was_b
     assert got["steady_glide_ratio"] == pytest.approx(speed / sink)
 
 
+def test_stage_1s_strouhal_is_the_hand_strokes_at_the_genomes_wingbeat():
+    """`flown_strouhal` (what `stage1.min_strouhal` judges): the genome's
+    wingbeat, the wingtips' excursion and the rows' mean airspeed; and the
+    energy term loses `strouhal_weight` per unit short of `min_strouhal`."""
+    from patagia.stages.stage1 import energy_term
+
+    cfg = _cfg()
+    genome = Genome.load(EX / "glider.json", cfg.genome)
+    creature = develop(genome, cfg)
+    freq, stroke, speed, sink = 1.0 / genome.cycle, math.radians(20.0), 25.0, 2.5
+    flight = _hand_flight(creature, freq, stroke, speed, sink)
+    excursion = _flap_excursion(creature, stroke * np.sin(2 * np.pi * freq * flight.time))
+    st = metrics.flown_strouhal(creature, flight.qpos, flight.qvel)
+    assert st == pytest.approx(freq * excursion / math.hypot(speed, sink), rel=1e-9)
+    assert metrics.flown_strouhal(creature, flight.qpos[:1], flight.qvel[:1]) == 0.0
+    cfg.apply_overrides(["stage1.energy=true", "stage1.min_strouhal=0.3",
+                         "stage1.strouhal_weight=100"])
+    recording = {"time": flight.time, "qpos": flight.qpos, "qvel": flight.qvel}
+    result = Result()
+    result.end_reason, result.time_aloft = "timeout", float(flight.time[-1])
+    short = energy_term(recording, result, cfg, 0.1) - energy_term(recording, result, cfg, 0.3)
+    assert short == pytest.approx(-100.0 * 0.2)
+    assert energy_term(recording, result, cfg, 0.5) == energy_term(recording, result, cfg, 0.3)
+
+
 @pytest.mark.parametrize("period", [0.2, 0.37, 0.526, 0.6])
 def test_gait_period_finds_the_period_across_the_cycle_range(period):
     """Periods that are and are not whole numbers of samples, the range's ends

@@ -435,6 +435,8 @@ def test_energy_term_asks_for_a_flapping_stroke_with_min_stroke():
     assert energy_term(flight, _result(), cfg) == pytest.approx(0.0, abs=1e-9)
     with pytest.raises(ConfigError, match="stage1.min_stroke"):
         Config().apply_overrides(["stage1.min_stroke=30"])
+    with pytest.raises(ConfigError, match="stage1.min_strouhal"):
+        Config().apply_overrides(["stage1.min_strouhal=0.2"])
 
 
 def test_root_columns_are_the_wing_root_joints_of_every_creature():

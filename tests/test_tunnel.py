@@ -149,3 +149,22 @@ def test_the_front_keeps_the_gaits_no_other_beats_in_power_and_sink():
     front = load("sink_power_front").front
     points = [(1.0, 5.0), (2.0, 4.0), (3.0, 6.0), (0.5, 7.0), (2.0, 4.5)]
     assert front(points) == [3, 0, 1]
+
+
+def test_elastic_wings_return_a_strokes_inertial_work():
+    """In still air (aero off) a stroke's servo work is the wings' inertia and
+    weight; with servo.elastic = 1 the springs, resonant at the wingbeat, carry
+    most of the inertia, so the servos' positive work falls (docs/model.md,
+    "Servos": elastic wings)."""
+    from support.experiments import load
+
+    ft = load("flap_tunnel")
+    power = []
+    for elastic in (0.0, 1.0):
+        cfg = preset("patagia", "tunnel")
+        cfg.apply_overrides(["aero.enabled=false", "servo.torque_limit=1000",
+                             f"servo.elastic={elastic}"])
+        g = ft.with_stroke(Genome.load(EX / "energy_slow_seed1.json", cfg.genome), 0.4, 0.3)
+        power.append(run_tunnel(develop(g, cfg), cfg, 27.0, 0.0, seconds=4.0)
+                     .result.power_per_kg.mean)
+    assert power[0] > 20.0 and power[1] < 0.7 * power[0]

@@ -71,6 +71,11 @@ class ServoConfig:
     # joint armature (rotor inertia) as a fraction of the composite inertia:
     # without it coupled joint modes outrun the substep (docs/model.md)
     armature: float = field(default=0.5, metadata=_rng(0.0, 10.0))
+    # research option (0 = off, the paper): a passive spring on every wing joint,
+    # its stiffness this multiple of (composite inertia + armature)·(2π/cycle)²,
+    # its rest at the joint's mean target; 1 makes each joint resonate at the
+    # gait's wingbeat (docs/model.md, "Servos": elastic wings)
+    elastic: float = field(default=0.0, metadata=_rng(0.0, 100.0))
 
 
 @dataclass
@@ -167,6 +172,11 @@ class Stage1Config:
     # fitness option")
     min_stroke: float = field(default=0.0, metadata=_rng(0.0, 180.0))
     stroke_weight: float = field(default=50.0, metadata=_rng(0.0, 1e6))
+    # research option (0 = off, the paper): a Strouhal number f·A/U of at least
+    # this from `settle` s on, as flown (the wingtips' excursion, sim/metrics.py);
+    # fitness lost per unit short of it (50 per 0.01 by default)
+    min_strouhal: float = field(default=0.0, metadata=_rng(0.0, 10.0))
+    strouhal_weight: float = field(default=5000.0, metadata=_rng(0.0, 1e9))
 
 
 @dataclass
@@ -384,9 +394,10 @@ class Config:
         if not 1 <= round(ratio) <= MAX_SUBSTEPS:
             raise ConfigError(f"sim.control_dt / sim.substep = {ratio:g}: expected 1 to "
                               f"{MAX_SUBSTEPS} substeps per control step")
-        if self.stage1.min_stroke > 0 and not self.stage1.energy:
-            raise ConfigError("stage1.min_stroke is part of the energy term: it needs "
-                              "stage1.energy = true")
+        for key in ("min_stroke", "min_strouhal"):
+            if getattr(self.stage1, key) > 0 and not self.stage1.energy:
+                raise ConfigError(f"stage1.{key} is part of the energy term: it needs "
+                                  "stage1.energy = true")
         if self.stage1.energy and self.sim.gravity <= 0:
             raise ConfigError("stage1.energy = true needs sim.gravity > 0 (the energy height "
                               "z + v²/2g divides by it)")

@@ -29,9 +29,10 @@ import numpy as np
 
 from .. import _core
 from ..model.config import Config
-from ..model.genome import Genome
+from ..model.genome import Genome, controller_mean
 
 _MIRROR = np.diag([1.0, -1.0, 1.0])
+_NO_GAINS = (1.0, 0.0, 0.0, 0.0, 0.0)  # kp, kv, armature, spring stiffness, spring rest
 
 
 def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -113,7 +114,8 @@ class Creature:
     genome: Genome
     config: Config
     model: mujoco.MjModel
-    gains: dict[str, tuple[float, float, float]]  # joint -> (kp, kv, armature)
+    # joint -> (kp, kv, armature, spring stiffness, spring rest)
+    gains: dict[str, tuple[float, float, float, float, float]]
     segments: list[Segment]
     energy: bool
     films: list[Film]
@@ -189,9 +191,10 @@ def wing_segments(genome: Genome, cfg: Config) -> list[Segment]:
 
 
 def build_xml(genome: Genome, cfg: Config,
-              gains: dict[str, tuple[float, float, float]] | None = None,
+              gains: dict[str, tuple[float, ...]] | None = None,
               energy: bool = False, segments: list[Segment] | None = None) -> str:
-    """MJCF of the creature; `gains` maps joint name -> (kp, kv, armature);
+    """MJCF of the creature; `gains` maps joint name -> (kp, kv, armature,
+    spring stiffness, spring rest);
     `segments` is `wing_segments(genome, cfg)` when the caller has it already."""
     r = cfg.genome
     if segments is None:
@@ -230,10 +233,11 @@ def build_xml(genome: Genome, cfg: Config,
                          f'quat="{_fmt(_quat(s.rel_rot))}">')
             for dof, axis, lim in (("theta", s.theta_axis, r.theta_motion),
                                    ("psi", s.psi_axis, s.psi_range)):
-                arm = (gains or {}).get(f"{s.name}_{dof}", (1.0, 0.0, 0.0))[2]
+                _, _, arm, k, ref = (gains or {}).get(f"{s.name}_{dof}", _NO_GAINS)
+                spring = f' stiffness="{k:.17g}" springref="{ref:.17g}"' if k > 0 else ""
                 lines.append(f'{pad}  <joint name="{s.name}_{dof}" type="hinge" '
                              f'axis="{_fmt(axis)}" range="{-lim:.17g} {lim:.17g}" '
-                             f'armature="{arm:.17g}"/>')
+                             f'armature="{arm:.17g}"{spring}/>')
             lines.append(f'{pad}  <geom type="capsule" size="{r.wing_radius:.17g}" '
                          f'fromto="0 0 0 0 0 {s.length:.17g}"{spar_density} '
                          'rgba="0.3 0.3 0.35 1"/>')
@@ -245,7 +249,7 @@ def build_xml(genome: Genome, cfg: Config,
     for s in segments:
         for dof in ("theta", "psi"):
             j = f"{s.name}_{dof}"
-            kp, kv, _ = (gains or {}).get(j, (1.0, 0.0, 0.0))
+            kp, kv = (gains or {}).get(j, _NO_GAINS)[:2]
             lines.append(f'    <position name="{j}" joint="{j}" kp="{kp:.17g}" '
                          f'kv="{kv:.17g}"/>')
     lines += ['  </actuator>', '</mujoco>', '']
@@ -294,6 +298,22 @@ def _subtrees(parent: np.ndarray) -> list[list[int]]:
     return out
 
 
+def _springs(cfg: Config, genome: Genome, inertia: np.ndarray, amplitudes: list[float],
+             points: list[list[float]]) -> tuple[np.ndarray, np.ndarray]:
+    """Per actuator, the research option of elastic wings (`servo.elastic`):
+    the joint spring's stiffness, `elastic` · I · (2π / cycle)² with I the
+    servo's sizing inertia (armature included), and its rest, the joint's
+    mean target amplitude · mean(U) (`controller_mean`), so a wing held at
+    its mean pose feels no spring. Zero stiffness when the option is off."""
+    n = len(amplitudes)
+    if cfg.servo.elastic <= 0.0:
+        return np.zeros(n), np.zeros(n)
+    w = 2.0 * math.pi / genome.cycle
+    stiffness = cfg.servo.elastic * inertia * (w * w)
+    rest = np.array([a * controller_mean(p) for a, p in zip(amplitudes, points)])
+    return stiffness, rest
+
+
 def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> Creature:
     """Build the MuJoCo creature for `genome` (validated by the caller)."""
     cfg = cfg or Config()
@@ -321,14 +341,6 @@ def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> 
     # them so this model flies exactly like its exported MJCF
     mujoco.mj_setConst(model, mujoco.MjData(model))
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in range(model.nu)]
-    gains = {nm: (float(kp[a]), float(kv_step[a]), float(armature[a]))
-             for a, nm in enumerate(names)}
-
-    films = []
-    for s in segments:
-        if s.film is not None:
-            films.append(Film(body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, s.name),
-                              vertices=s.film))
     seg_of = {s.name: genome.segments[int(s.name[1:])] for s in segments}
     amplitudes, points = [], []
     for nm in names:
@@ -340,6 +352,18 @@ def develop(genome: Genome, cfg: Config | None = None, energy: bool = False) -> 
         else:
             amplitudes.append(g.psi)
             points.append(g.psi_controller)
+    stiffness, rest = _springs(cfg, genome, inertia, amplitudes, points)
+    joints = model.actuator_trnid[:, 0]
+    model.jnt_stiffness[joints] = stiffness
+    model.qpos_spring[model.jnt_qposadr[joints]] = rest
+    gains = {nm: (float(kp[a]), float(kv_step[a]), float(armature[a]), float(stiffness[a]),
+                  float(rest[a])) for a, nm in enumerate(names)}
+
+    films = []
+    for s in segments:
+        if s.film is not None:
+            films.append(Film(body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, s.name),
+                              vertices=s.film))
     tail_vertex = np.array([-(genome.body_length / 2 + genome.body_radius), 0.0, 0.0])
     spec = creature_spec(genome, cfg, model, films, np.array(amplitudes), points, kp, kv, tau_max,
                          tail_vertex)

@@ -173,7 +173,9 @@ def wingtips(creature: Creature) -> list[tuple[int, np.ndarray]]:
 
 def wingtip_heights(creature: Creature, qpos: np.ndarray) -> np.ndarray:
     """(T, 2) the left and right wingtips' height above the fuselage's centre
-    in the fuselage's frame (its z axis, up at rest), m, for (T, nq) qpos rows."""
+    in the fuselage's frame (its z axis, up at rest), m, for (T, nq) qpos rows.
+    Summed in a fixed order over Python floats, not with numpy's `@` (the
+    BLAS picks its kernel by CPU; stage 1's fitness uses it: develop.py)."""
     m = creature.model
     d = mujoco.MjData(m)
     fus = creature.fuselage_body
@@ -182,10 +184,15 @@ def wingtip_heights(creature: Creature, qpos: np.ndarray) -> np.ndarray:
     for k, q in enumerate(qpos):
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
-        rot = d.xmat[fus].reshape(3, 3)
+        up = d.xmat[fus].tolist()[2::3]  # the fuselage's z axis: its matrix's third column
+        centre = d.xipos[fus].tolist()
         for j, (body, point) in enumerate(tips):
-            tip = d.xpos[body] + d.xmat[body].reshape(3, 3) @ point
-            out[k, j] = rot[:, 2] @ (tip - d.xipos[fus])
+            rot, pos, p = d.xmat[body].tolist(), d.xpos[body].tolist(), point.tolist()
+            h = 0.0
+            for i in range(3):
+                tip = pos[i] + (rot[3 * i] * p[0] + rot[3 * i + 1] * p[1] + rot[3 * i + 2] * p[2])
+                h += up[i] * (tip - centre[i])
+            out[k, j] = h
     return out
 
 
@@ -214,6 +221,21 @@ def flight_metrics(creature: Creature, flight: Flight) -> dict[str, Any]:
             "strouhal": _finite(strouhal), "steady_speed": _finite(glide.speed),
             "steady_glide_ratio": _finite(glide.glide_ratio),
             "steady_sink_rate": _finite(glide.sink_rate)}
+
+
+def flown_strouhal(creature: Creature, qpos: np.ndarray, qvel: np.ndarray) -> float:
+    """A stage-1 flight's Strouhal number over its rows `qpos`, `qvel`: the
+    genome's wingbeat (1 / cycle: in stage 1 the gait runs at it exactly),
+    the wingtips' mean peak-to-peak height above the fuselage (as `strouhal`
+    in `flight_metrics`) and the mean airspeed of the rows; 0 for fewer than
+    two rows or no speed."""
+    if len(qpos) < 2:
+        return 0.0
+    excursion = math.fsum(np.ptp(wingtip_heights(creature, qpos), axis=0).tolist()) / 2
+    speed = math.fsum(math.sqrt(x * x + y * y + z * z) for x, y, z in qvel[:, :3].tolist()) \
+        / len(qvel)
+    st = strouhal_number(1.0 / creature.genome.cycle, excursion, speed)
+    return st if st is not None and math.isfinite(st) else 0.0
 
 
 def strouhal_number(frequency: float, excursion: float, speed: float) -> float | None:

@@ -27,7 +27,8 @@ from ..runs import RunDir, RunDirError, check_rng_state, write_atomic, write_tri
 from ..search.ga import Breeding, Variation, n_elites, next_generation
 from ..sim.evaluate import Evaluator, Flight, LocalEvaluator
 from ..sim.flight import FlightError
-from ..sim.metrics import FLAP_JOINTS, root_stroke
+from ..sim.develop import develop
+from ..sim.metrics import FLAP_JOINTS, flown_strouhal, root_stroke
 from ..sim.trim import measure_trim
 from .progress import Progress
 
@@ -58,12 +59,15 @@ def needs_recording(cfg: Config) -> bool:
     return cfg.stage1.energy
 
 
-def energy_term(recording: dict[str, np.ndarray] | None, result: Any, cfg: Config) -> float:
+def energy_term(recording: dict[str, np.ndarray] | None, result: Any, cfg: Config,
+                strouhal: float = 0.0) -> float:
     """Optional term (DESIGN.md §2.5): energy height z + v²/2g gained from the
     settling time to the end (a glider loses its sink rate × time, level flight
     nothing; a flight that reaches the ground loses all of it), minus a soft
     penalty on servo power above the budget, on roll or pitch beyond the
-    attitude limit and, with `min_stroke`, on a wing-root stroke short of it.
+    attitude limit and, with `min_stroke`, on a wing-root stroke short of it
+    and, with `min_strouhal`, on a Strouhal number `strouhal` (the flight's from
+    `settle` on, `flown_strouhal`) short of it.
     A flight that ends before settling is scored from its start. A blow-up
     (`recording` None: no flight to score) loses all the energy height it
     started with, and nothing else counts: its last sound rows, speeding up
@@ -75,7 +79,7 @@ def energy_term(recording: dict[str, np.ndarray] | None, result: Any, cfg: Confi
         return s.energy_weight * all_lost
     t, qpos, qvel = recording["time"], recording["qpos"], recording["qvel"]
     height = qpos[:, 2] + (qvel[:, :3] ** 2).sum(axis=1) / (2.0 * g)
-    start = int(np.searchsorted(t, s.settle - 1e-9)) if t[-1] >= s.settle else 0
+    start = settle_row(t, cfg)
     gained = float(height[-1] - height[start])
     if not math.isfinite(gained):  # a blow-up that went unnoticed
         gained = all_lost
@@ -99,12 +103,33 @@ def energy_term(recording: dict[str, np.ndarray] | None, result: Any, cfg: Confi
     term -= s.attitude_weight * float(excess.sum()) * cfg.sim.control_dt
     if s.min_stroke > 0:
         term -= s.stroke_weight * max(0.0, s.min_stroke - root_stroke(qpos[start:], FLAP_JOINTS))
+    if s.min_strouhal > 0:
+        term -= s.strouhal_weight * max(0.0, s.min_strouhal - strouhal)
     return term
 
 
-def score(result: Any, cfg: Config) -> dict[str, Any]:
+def settle_row(t: np.ndarray, cfg: Config) -> int:
+    """The first recorded row at or after `stage1.settle` (0 for a flight that ends before)."""
+    return int(np.searchsorted(t, cfg.stage1.settle - 1e-9)) if t[-1] >= cfg.stage1.settle \
+        else 0
+
+
+def stage1_strouhal(genome: Genome, recording: dict[str, np.ndarray] | None,
+                    cfg: Config) -> float:
+    """The Strouhal number `min_strouhal` judges: `flown_strouhal` over the
+    recorded rows from `settle` on, of the genome developed again (0 for a
+    blow-up, which has no flight to judge)."""
+    if recording is None:
+        return 0.0
+    start = settle_row(recording["time"], cfg)
+    return flown_strouhal(develop(genome, cfg), recording["qpos"][start:],
+                          recording["qvel"][start:])
+
+
+def score(result: Any, cfg: Config, genome: Genome | None = None) -> dict[str, Any]:
     """The per-individual record kept in checkpoints: fitness (what the GA
-    ranks), eq11 (the C++ episode's eq. 11 value, used for the cull) and metrics."""
+    ranks), eq11 (the C++ episode's eq. 11 value, used for the cull) and metrics.
+    `genome` (the flight's) is needed with `stage1.min_strouhal` only."""
     eq11 = float(result.fitness)
     end = result.end_reason
     if not math.isfinite(eq11):
@@ -112,8 +137,13 @@ def score(result: Any, cfg: Config) -> dict[str, Any]:
     fitness = eq11
     if needs_recording(cfg):
         # a flight MuJoCo stopped with an error is a blow-up too (its end_reason)
-        fitness = eq11 + energy_term(result.recording if end != "blowup" else None, result,
-                                     cfg)
+        recording = result.recording if end != "blowup" else None
+        strouhal = 0.0
+        if cfg.stage1.min_strouhal > 0:
+            if genome is None:
+                raise ValueError("stage1.min_strouhal scores the flight's genome: pass it")
+            strouhal = stage1_strouhal(genome, recording, cfg)
+        fitness = eq11 + energy_term(recording, result, cfg, strouhal)
     rec = {"fitness": fitness, "eq11": eq11}
     for k in METRICS:
         v = getattr(result, k)
@@ -249,7 +279,7 @@ def evaluate_genomes(evaluator: Evaluator, genomes: list[Genome], threshold: flo
         (evaluator.evaluate(cfg, part, **how) for part in parts)
     records: list[dict[str, Any]] = []
     for part, results in zip(parts, flown, strict=True):
-        records += [score(r, cfg) for r in results]
+        records += [score(r, cfg, f.genome) for f, r in zip(part, results, strict=True)]
         report(len(part))
     return records
 
