@@ -165,9 +165,9 @@ def test_elastic_wings_spring_each_joint_to_resonate_at_the_wingbeat():
     inertia = c.kp / cfg.servo.omega**2
     np.testing.assert_allclose(np.sqrt(m.jnt_stiffness[joints] / inertia),
                                2 * math.pi / g.cycle, rtol=1e-12)
+    segment = [g.segments[int(n.split("_")[0][1:])] for n in c.joint_names]
     rest = [a * np.mean(s.theta_controller if n.endswith("theta") else s.psi_controller)
-            for a, n, s in zip(c.amplitudes, c.joint_names,
-                               [g.segments[int(n.split("_")[0][1:])] for n in c.joint_names])]
+            for a, n, s in zip(c.amplitudes, c.joint_names, segment, strict=True)]
     np.testing.assert_allclose(m.qpos_spring[m.jnt_qposadr[joints]], rest, rtol=1e-12, atol=1e-15)
     exported = mujoco.MjModel.from_xml_string(c.xml)
     np.testing.assert_array_equal(exported.jnt_stiffness, m.jnt_stiffness)

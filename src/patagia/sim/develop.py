@@ -310,7 +310,7 @@ def _springs(cfg: Config, genome: Genome, inertia: np.ndarray, amplitudes: list[
         return np.zeros(n), np.zeros(n)
     w = 2.0 * math.pi / genome.cycle
     stiffness = cfg.servo.elastic * inertia * (w * w)
-    rest = np.array([a * controller_mean(p) for a, p in zip(amplitudes, points)])
+    rest = np.array([a * controller_mean(p) for a, p in zip(amplitudes, points, strict=True)])
     return stiffness, rest
 
 

@@ -25,9 +25,9 @@ from ..model.config import Config, ConfigError
 from ..model.genome import Genome, GenomeError, random_genome
 from ..runs import RunDir, RunDirError, check_rng_state, write_atomic, write_trim
 from ..search.ga import Breeding, Variation, n_elites, next_generation
+from ..sim.develop import develop
 from ..sim.evaluate import Evaluator, Flight, LocalEvaluator
 from ..sim.flight import FlightError
-from ..sim.develop import develop
 from ..sim.metrics import FLAP_JOINTS, flown_strouhal, root_stroke
 from ..sim.trim import measure_trim
 from .progress import Progress
