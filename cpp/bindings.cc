@@ -266,6 +266,7 @@ NB_MODULE(_core, m) {
       .def_rw("act_kv", &CreatureSpec::act_kv)
       .def_rw("act_tau_max", &CreatureSpec::act_tau_max)
       .def_rw("act_points", &CreatureSpec::act_points)
+      .def_rw("fourier_controller", &CreatureSpec::fourier_controller)
       .def_rw("cycle", &CreatureSpec::cycle)
       .def_rw("mass", &CreatureSpec::mass);
 
@@ -421,4 +422,12 @@ NB_MODULE(_core, m) {
           return controller(points.data(), static_cast<int>(points.size()), cycle, t);
         },
         "points"_a, "cycle"_a, "t"_a, "eq. 1: the periodic controller U(t).");
+  m.def("fourier_controller",
+        [](CArray points, double cycle, double t) {
+          if (points.size() > static_cast<size_t>(kMaxFourierPoints))
+            throw nb::value_error("a Fourier controller takes at most 32 control points");
+          return fourier_controller(points.data(), static_cast<int>(points.size()), cycle, t);
+        },
+        "points"_a, "cycle"_a, "t"_a,
+        "sim.controller = 'fourier': the trigonometric interpolant of the points, U(t).");
 }

@@ -1,6 +1,7 @@
 // Periodic low-level controllers (the paper's eq. 1).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 
 namespace patagia {
@@ -34,6 +35,75 @@ inline double controller_at(const double* p, int n, CyclePoint c) {
 inline double controller(const double* p, int n, double cycle, double t) {
   if (n <= 0 || !(cycle > 0.0)) return 0.0;
   return controller_at(p, n, cycle_point(n, cycle, t));
+}
+
+// Research option (sim.controller = "fourier"): the trigonometric polynomial
+// of lowest degree through the n periodic control points, p_j at x = j of
+// x in [0, n), instead of eq. 1's half cosines, which stop the joint at
+// every point. Smooth, and a sinusoid where the points sample one.
+// Coefficients, n of them: a0, then (a_m, b_m) for m = 1 .. (n-1)/2, then for
+// even n the Nyquist term's.
+constexpr int kMaxFourierPoints = 32;
+inline void fourier_coefficients(const double* p, int n, double* out) {
+  const double two_pi = 2.0 * 3.14159265358979323846;
+  double a0 = 0.0;
+  for (int j = 0; j < n; ++j) a0 += p[j];
+  out[0] = a0 / n;
+  const int mmax = (n - 1) / 2;
+  for (int m = 1; m <= mmax; ++m) {
+    double a = 0.0, b = 0.0;
+    for (int j = 0; j < n; ++j) {
+      const double w = two_pi * m * j / n;
+      a += p[j] * std::cos(w);
+      b += p[j] * std::sin(w);
+    }
+    out[2 * m - 1] = 2.0 * a / n;
+    out[2 * m] = 2.0 * b / n;
+  }
+  if (n % 2 == 0) {
+    double ny = 0.0;
+    for (int j = 0; j < n; ++j) ny += (j % 2 ? -p[j] : p[j]);
+    out[n - 1] = ny / n;
+  }
+}
+
+// The basis at time t of a cycle: cos and sin of 2π m x / n, and cos(π x).
+struct FourierPoint {
+  int n = 0;
+  double c[kMaxFourierPoints / 2 + 1] = {};
+  double s[kMaxFourierPoints / 2 + 1] = {};
+  double nyquist = 0.0;
+};
+
+inline FourierPoint fourier_point(int n, double cycle, double t) {
+  FourierPoint f;
+  f.n = n;
+  double tau = std::fmod(t, cycle);
+  if (tau < 0.0) tau += cycle;
+  const double x = n * tau / cycle;
+  const double two_pi = 2.0 * 3.14159265358979323846;
+  for (int m = 1; m <= (n - 1) / 2; ++m) {
+    f.c[m] = std::cos(two_pi * m * x / n);
+    f.s[m] = std::sin(two_pi * m * x / n);
+  }
+  f.nyquist = n % 2 == 0 ? std::cos(3.14159265358979323846 * x) : 0.0;
+  return f;
+}
+
+// The Fourier controller at a known basis, clipped to [-1, 1] (a trigonometric
+// interpolant can overshoot its points).
+inline double fourier_at(const double* coef, const FourierPoint& f) {
+  double u = coef[0];
+  for (int m = 1; m <= (f.n - 1) / 2; ++m) u += coef[2 * m - 1] * f.c[m] + coef[2 * m] * f.s[m];
+  if (f.n % 2 == 0) u += coef[f.n - 1] * f.nyquist;
+  return std::clamp(u, -1.0, 1.0);
+}
+
+inline double fourier_controller(const double* p, int n, double cycle, double t) {
+  if (n <= 0 || n > kMaxFourierPoints || !(cycle > 0.0)) return 0.0;
+  double coef[kMaxFourierPoints];
+  fourier_coefficients(p, n, coef);
+  return fourier_at(coef, fourier_point(n, cycle, t));
 }
 
 }  // namespace patagia

@@ -192,6 +192,9 @@ Creature make_creature(const mjModel* model, const CreatureSpec& spec) {
     throw std::invalid_argument("actuator arrays must all have one entry per actuator");
   const size_t np = na ? spec.act_points.size() / na : 0;
   if (spec.act_points.size() != na * np) throw std::invalid_argument("act_points must be (A, Nc)");
+  if (spec.fourier_controller && np > static_cast<size_t>(kMaxFourierPoints))
+    throw std::invalid_argument("a Fourier controller takes at most 32 control points");
+  c.fourier_controller = spec.fourier_controller;
   for (size_t j = 0; j < na; ++j) {
     Actuator a;
     a.qposadr = spec.act_qposadr[j];
@@ -201,6 +204,10 @@ Creature make_creature(const mjModel* model, const CreatureSpec& spec) {
     a.kv = spec.act_kv[j];
     a.tau_max = spec.act_tau_max[j];
     a.points.assign(spec.act_points.begin() + j * np, spec.act_points.begin() + (j + 1) * np);
+    if (spec.fourier_controller) {
+      a.fourier.resize(np);
+      fourier_coefficients(a.points.data(), static_cast<int>(np), a.fourier.data());
+    }
     c.actuators.push_back(std::move(a));
   }
   c.cycle = spec.cycle;
@@ -405,14 +412,23 @@ class Flight {
     const double dt = m_->opt.timestep;
     // every controller shares the cycle and the number of control points:
     // find the cycle point once, per servo only where a phase warps time
-    const CyclePoint shared = cycle_point(n_points_, cycle_, tau_cycle);
+    const bool fourier = c_.fourier_controller;
+    const CyclePoint shared = fourier ? CyclePoint{} : cycle_point(n_points_, cycle_, tau_cycle);
+    const FourierPoint shared_f = fourier ? fourier_point(n_points_, cycle_, tau_cycle)
+                                          : FourierPoint{};
     for (int j = 0; j < nu_; ++j) {
       const Actuator& a = c_.actuators[j];
       const double q = d_->qpos[a.qposadr], qd = d_->qvel[a.dofadr];
       const double scale = held_[2 * j], phase = held_[2 * j + 1];
-      const CyclePoint at = phase == 0.0 ? shared
-          : cycle_point(n_points_, cycle_, time_warp(tau_cycle, phase, cycle_));
-      const double u = controller_at(a.points.data(), n_points_, at);
+      double u;
+      if (fourier) {
+        u = fourier_at(a.fourier.data(), phase == 0.0 ? shared_f
+            : fourier_point(n_points_, cycle_, time_warp(tau_cycle, phase, cycle_)));
+      } else {
+        const CyclePoint at = phase == 0.0 ? shared
+            : cycle_point(n_points_, cycle_, time_warp(tau_cycle, phase, cycle_));
+        u = controller_at(a.points.data(), n_points_, at);
+      }
       targets_[j] = (1.0 + scale) * a.amplitude * u;
       // the PD law at the step's end, q' = q + dt q̇' (docs/model.md,
       // "Servos"), is law - slope * (q̇' - q̇)

@@ -24,6 +24,7 @@ struct Actuator {
   double kv = 0.0;
   double tau_max = 0.0;    // servo torque limit, N m
   std::vector<double> points;  // control points in [-1, 1]
+  std::vector<double> fourier;  // with a Fourier controller: its coefficients, else empty
 };
 
 // Everything the episode needs besides the MuJoCo model (which it does not own).
@@ -37,6 +38,7 @@ struct Creature {
   std::vector<FilmTriangle> film_triangles;  // what `films` was cut from
   int film_subdivisions = 0;
   std::vector<Actuator> actuators;
+  bool fourier_controller = false;  // sim.controller = "fourier" (control.h), else eq. 1
   double cycle = 0.0;            // controller cycle duration D, s
   double mass = 0.0;             // total mass, kg
 };
@@ -58,6 +60,7 @@ struct CreatureSpec {
   std::vector<int> act_qposadr, act_dofadr;  // (A,) per actuator
   std::vector<double> act_amplitude, act_kp, act_kv, act_tau_max;  // (A,)
   std::vector<double> act_points;        // (A, Nc) control points, row-major
+  bool fourier_controller = false;       // the Fourier controller (control.h), not eq. 1
   double cycle = 0.0;                    // D, s
   double mass = 0.0;                     // kg
 };

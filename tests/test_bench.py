@@ -158,3 +158,34 @@ def test_pyloop_controller_is_eq1_of_the_core():
         u = pyloop.controller(points, 0.4, float(t))
         for row, value in zip(points, u, strict=True):
             assert value == pytest.approx(_core.controller(row, 0.4, float(t)), abs=1e-15)
+
+
+def test_the_fourier_controller_is_the_trigonometric_interpolant_in_both_loops():
+    """sim.controller = "fourier" (research option, docs/model.md "Controllers"):
+    the core's and the Python loop's controllers agree, pass through every
+    point, give back the sinusoid 4 points sample and eq. 1 for 2 points, and
+    a 2 s flight of the core matches the Python loop's."""
+    rng = np.random.default_rng(8)
+    for n in range(1, 8):
+        pts = rng.uniform(-0.6, 0.6, size=(3, n))
+        for t in rng.uniform(-1.0, 2.0, size=20):
+            want = pyloop.controller(pts, 0.37, float(t), fourier=True)
+            got = [_core.fourier_controller(np.ascontiguousarray(p), 0.37, float(t)) for p in pts]
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+        for j in range(n):
+            np.testing.assert_allclose(pyloop.controller(pts, 0.37, 0.37 * j / n, fourier=True),
+                                       pts[:, j], atol=1e-14)
+    t = np.linspace(0.0, 1.0, 50)
+    sine = [_core.fourier_controller(np.array([0.1, 0.9, 0.1, -0.7]), 0.5, x) for x in t]
+    np.testing.assert_allclose(sine, 0.1 + 0.8 * np.sin(4 * np.pi * t), atol=1e-14)
+    two = np.array([0.3, -0.7])
+    np.testing.assert_allclose([_core.fourier_controller(two, 0.5, x) for x in t],
+                               [_core.controller(two, 0.5, x) for x in t], atol=1e-15)
+    cfg = Config()
+    cfg.sim.controller = "fourier"
+    c = develop(random_genome(np.random.default_rng(4), cfg.genome, segments=7), cfg)
+    assert pyloop.plan(c).fourier and c.spec.fourier_controller
+    s = episode_settings(cfg, steps=40)
+    _same(pyloop.run_episode(c, s), fly([c], s)[0], rtol=1e-6)
+    off = fly([develop(c.genome, Config())], s)[0]
+    assert off.fitness != fly([c], s)[0].fitness

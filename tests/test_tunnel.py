@@ -151,20 +151,31 @@ def test_the_front_keeps_the_gaits_no_other_beats_in_power_and_sink():
     assert front(points) == [3, 0, 1]
 
 
-def test_elastic_wings_return_a_strokes_inertial_work():
+def test_elastic_wings_carry_a_sinusoidal_strokes_inertia():
     """In still air (aero off) a stroke's servo work is the wings' inertia and
-    weight; with servo.elastic = 1 the springs, resonant at the wingbeat, carry
-    most of the inertia, so the servos' positive work falls (docs/model.md,
-    "Servos": elastic wings)."""
-    from support.experiments import load
-
-    ft = load("flap_tunnel")
-    power = []
-    for elastic in (0.0, 1.0):
-        cfg = preset("patagia", "tunnel")
-        cfg.apply_overrides(["aero.enabled=false", "servo.torque_limit=1000",
-                             f"servo.elastic={elastic}"])
-        g = ft.with_stroke(Genome.load(EX / "energy_slow_seed1.json", cfg.genome), 0.4, 0.3)
-        power.append(run_tunnel(develop(g, cfg), cfg, 27.0, 0.0, seconds=4.0)
-                     .result.power_per_kg.mean)
-    assert power[0] > 20.0 and power[1] < 0.7 * power[0]
+    weight. A 2-point controller is a sinusoid; with servo.elastic = 1 the
+    springs, resonant at the wingbeat, carry its inertia and the servos'
+    positive work all but vanishes. 4 points stop the joint at each one, so
+    the springs carry only part of it, unless the Fourier controller joins them
+    by a sinusoid (docs/model.md, "Servos": elastic wings; "Controllers")."""
+    d = json.loads((EX / "glider.json").read_text())
+    d["cycle"] = 0.25
+    power = {}
+    for points, controller in (([0.5, -0.5], "cosine"), ([0.0, 0.5, 0.0, -0.5], "cosine"),
+                               ([0.0, 0.5, 0.0, -0.5], "fourier")):
+        d["control_points"] = len(points)
+        for s in d["segments"]:
+            s["theta_controller"] = s["psi_controller"] = [0.0] * len(points)
+        d["segments"][0]["theta_controller"] = points
+        for elastic in (0.0, 1.0):
+            cfg = preset("patagia", "tunnel")
+            cfg.apply_overrides(["aero.enabled=false", "servo.torque_limit=50",
+                                 "genome.spar_hollow=0.75", f"servo.elastic={elastic}",
+                                 f"sim.controller={controller}"])
+            creature = develop(Genome.from_dict(d, cfg.genome), cfg)
+            power[len(points), controller, elastic] = run_tunnel(
+                creature, cfg, 25.0, 0.0, seconds=4.0).result.power_per_kg.mean
+    for key in ((2, "cosine"), (4, "fourier")):
+        assert power[(*key, 0.0)] > 50.0 and power[(*key, 1.0)] < 0.05 * power[(*key, 0.0)]
+    stops = power[4, "cosine", 0.0], power[4, "cosine", 1.0]
+    assert stops[0] > 50.0 and 0.5 * stops[0] < stops[1] < stops[0]

@@ -115,6 +115,10 @@ class SimConfig:
     # symmetric flight of 0 never tests whether a creature keeps its bank
     roll_rate: float = field(default=0.0, metadata=_rng(-100.0, 100.0))
     gravity: float = field(default=9.81, metadata=_rng(0.0, 100.0))
+    # the periodic controllers: "cosine", eq. 1's half cosines from point to
+    # point (the paper's), or "fourier" (research option), the trigonometric
+    # polynomial of lowest degree through the points (docs/model.md, "Controllers")
+    controller: str = "cosine"
     blowup_speed: float = field(default=1000.0, metadata=_rng(1.0, 1e6))
 
     @property
@@ -374,6 +378,9 @@ class Config:
         if self.stage2.search == "structured" and self.stage2.optimizer != "cmaes":
             raise ConfigError("stage2.search = 'structured' searches a few parameters with "
                               "CMA-ES: it needs stage2.optimizer = 'cmaes'")
+        if self.sim.controller not in ("cosine", "fourier"):
+            raise ConfigError(f"sim.controller = {self.sim.controller!r}: expected 'cosine' or "
+                              "'fourier'")
         if self.stage2.gyro not in ("rate", "gravity"):
             raise ConfigError(f"stage2.gyro = {self.stage2.gyro!r}: expected 'rate' or "
                               "'gravity'")

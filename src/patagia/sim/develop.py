@@ -402,6 +402,7 @@ def creature_spec(genome: Genome, cfg: Config, model: mujoco.MjModel, films: lis
     spec.act_kp, spec.act_kv = np.asarray(kp).tolist(), np.asarray(kv).tolist()
     spec.act_tau_max = np.asarray(tau_max).tolist()
     spec.act_points = np.array(points, dtype=np.float64).ravel().tolist()
+    spec.fourier_controller = cfg.sim.controller == "fourier"
     spec.cycle, spec.mass = genome.cycle, float(model.body_mass.sum())
     return spec
 

@@ -58,6 +58,7 @@ class Plan:
     # eqs. 7-10's cylinders: (body, radius, length, body axis), the fuselage (x)
     # first, then with aero.spar_drag each wing spar (z)
     cylinders: list[tuple[int, float, float, int]]
+    fourier: bool = False  # sim.controller = "fourier": `controller`'s trigonometric interpolant
 
 
 def subdivide_triangle(body: int, v: np.ndarray, n: int) -> Patches:
@@ -124,7 +125,7 @@ def plan(creature: Creature) -> Plan:
                 cycle=g.cycle, mass=creature.mass, patches=Patches.concat(parts),
                 fuselage_body=creature.fuselage_body,
                 cylinders=[(creature.fuselage_body, g.body_radius, g.body_length, 0)]
-                + _spars(creature))
+                + _spars(creature), fourier=cfg.sim.controller == "fourier")
 
 
 def _spars(creature: Creature) -> list[tuple[int, float, float, int]]:
@@ -139,8 +140,10 @@ def _spars(creature: Creature) -> list[tuple[int, float, float, int]]:
             for side in "LR" for i, s in enumerate(creature.genome.segments)]
 
 
-def controller(points: np.ndarray, cycle: float, t: float) -> np.ndarray:
-    """eq. 1 for every row of `points` (A, Nc) at time t."""
+def controller(points: np.ndarray, cycle: float, t: float, fourier: bool = False) -> np.ndarray:
+    """eq. 1 for every row of `points` (A, Nc) at time t; with `fourier`, the
+    trigonometric polynomial of lowest degree through the points instead
+    (sim.controller, cpp/control.h), clipped to [-1, 1]."""
     n = points.shape[1]
     if n == 0 or not cycle > 0.0:
         return np.zeros(points.shape[0])
@@ -148,6 +151,16 @@ def controller(points: np.ndarray, cycle: float, t: float) -> np.ndarray:
     if tau < 0.0:
         tau += cycle
     x = n * tau / cycle
+    if fourier:
+        j = np.arange(n)
+        u = points.mean(axis=1)
+        for m in range(1, (n - 1) // 2 + 1):
+            w, at = 2 * math.pi * m * j / n, 2 * math.pi * m * x / n
+            a, b = (points * np.cos(w)).sum(axis=1), (points * np.sin(w)).sum(axis=1)
+            u = u + (2.0 / n) * (a * math.cos(at) + b * math.sin(at))
+        if n % 2 == 0:
+            u = u + (points * (-1.0) ** j).sum(axis=1) / n * math.cos(math.pi * x)
+        return np.clip(u, -1.0, 1.0)
     k = min(int(x), n - 1)
     phi = (x - k) * math.pi
     a, b = points[:, k], points[:, (k + 1) % n]
@@ -379,7 +392,8 @@ def run_episode(creature: Creature, settings: _core.EpisodeSettings,
             while time >= cycle_start + pl.cycle:
                 cycle_start += pl.cycle
             mujoco.mj_step1(m, d)
-            targets = pl.amplitude * controller(pl.points, pl.cycle, time - cycle_start)
+            targets = pl.amplitude * controller(pl.points, pl.cycle, time - cycle_start,
+                                                pl.fourier)
             # the torque limit inside the control law (see cpp/episode.cc)
             sv = ServoStep.start(d, pl, targets, dt)
             apply_aero(m, d, s.aero, pl)

@@ -135,7 +135,7 @@ def run_tunnel(creature: Creature, cfg: Config, speed: float, pitch: float = 0.0
             cycle_start += pl.cycle
         hold()
         mujoco.mj_step1(m, d)
-        targets = pl.amplitude * controller(pl.points, pl.cycle, time - cycle_start)
+        targets = pl.amplitude * controller(pl.points, pl.cycle, time - cycle_start, pl.fourier)
         sv = ServoStep.start(d, pl, targets, dt)
         apply_aero(m, d, aero, pl)
         if i >= first:

@@ -86,6 +86,8 @@ def controller_signals(creature: Creature, cycles: float = 2.0,
     from .. import _core
 
     g = creature.genome
+    u = _core.fourier_controller if creature.config.sim.controller == "fourier" \
+        else _core.controller
     t = np.linspace(0.0, cycles * g.cycle, n)
     out: dict[str, np.ndarray] = {}
     for a, name in enumerate(creature.joint_names):
@@ -93,8 +95,7 @@ def controller_signals(creature: Creature, cycles: float = 2.0,
         s = g.segments[int(seg[1:])]
         pts = np.ascontiguousarray(s.theta_controller if dof == "theta" else s.psi_controller,
                                    dtype=np.float64)
-        out[name] = creature.amplitudes[a] * np.array(
-            [_core.controller(pts, g.cycle, float(x)) for x in t])
+        out[name] = creature.amplitudes[a] * np.array([u(pts, g.cycle, float(x)) for x in t])
     return t, out
 
 
