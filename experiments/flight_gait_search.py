@@ -6,7 +6,9 @@ cycle and tail bend, keeping the body; the other joints are held still. The
 cost is the steady sink rate (`simulate`'s `steady_sink_rate`, from 20 s of a
 `--seconds` flight) plus penalties for servo power above `--budget` W/kg, a
 Strouhal number below `--min-strouhal` and a root stroke below `--min-stroke`
-degrees (issue 20's target); a flight that does not last is 100.
+degrees (issue 20's target); a flight that reaches the ground costs 20 plus
+the seconds it fell short (`--flat-failures`: 100), one that MuJoCo cannot
+fly 100.
 
 - `--points 4`: each θ controller is m + a·sin + b·cos over 4 control points,
   a stroke and a feather in quadrature (with `--set sim.controller=fourier`
@@ -32,6 +34,7 @@ import numpy as np
 from patagia.model.config import preset
 from patagia.model.genome import Genome, locked_wings
 from patagia.search.cmaes import CMAES
+from patagia.search.optimizer import minimize
 from patagia.sim import metrics
 from patagia.sim.develop import develop
 from patagia.sim.flight import FlightError, fly_one
@@ -82,6 +85,8 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=180.0)
     ap.add_argument("--min-strouhal", type=float, default=0.22)
     ap.add_argument("--min-stroke", type=float, default=32.0)
+    ap.add_argument("--flat-failures", action="store_true",
+                    help="a flight that reaches the ground costs 100, however long it flew")
     ap.add_argument("--start", help="a vector (.npy) this script wrote, to start from")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
@@ -99,15 +104,20 @@ def main() -> None:
             f = fly_one(c, cfg)
         except FlightError:
             return None
-        if f.result.end_reason != "timeout":
-            return None
-        return metrics.flight_metrics(c, f), f.result.mean_power_per_kg
+        return metrics.flight_metrics(c, f), f.result.mean_power_per_kg, f.result
+
+    def short(result) -> float:
+        """What a flight that did not last costs: above any sink, less the longer
+        it flew (`--flat-failures`: 100, as before 2026-12-22)."""
+        return 100.0 if a.flat_failures else 20.0 + (a.seconds - result.time_aloft)
 
     def cost(x: np.ndarray) -> float:
         got = measure(genome(x))
         if got is None:
             return 100.0
-        m, power = got
+        m, power, result = got
+        if result.end_reason != "timeout":
+            return short(result)
         return (m["steady_sink_rate"] + 0.05 * max(0.0, power - a.budget)
                 + 20.0 * max(0.0, a.min_strouhal - (m["strouhal"] or 0.0))
                 + 0.2 * max(0.0, a.min_stroke - m["stroke_amplitude_deg"]))
@@ -118,24 +128,23 @@ def main() -> None:
         x0 = np.zeros(size(a.points))
         x0[0], x0[1] = -0.5, 0.5  # a 0.3 s cycle, a root stroke of half the θ range
         x0[-1] = base["tail"]["bend"] / BEND
-    opt = CMAES(x0, a.sigma, a.population, a.seed)
-    best_x, best_f = x0, cost(x0)
-    print(f"start: {best_f:.3f}", flush=True)
-    for gen in range(a.generations):
-        xs = opt.ask()
-        fs = [cost(x) for x in xs]
-        opt.tell(xs, fs)
-        i = int(np.argmin(fs))
-        if fs[i] < best_f:
-            best_x, best_f = xs[i], fs[i]
-        print(f"generation {gen}: best {fs[i]:.3f}, so far {best_f:.3f}", flush=True)
+    start = cost(x0)
+    print(f"start: {start:.3f}", flush=True)
+
+    def each(gen: int, fs: list[float], best_x: np.ndarray, best_f: float) -> None:
+        print(f"generation {gen}: best {min(fs):.3f}, so far {best_f:.3f}", flush=True)
         np.save(a.out + ".npy", best_x)
+
+    best_x, _ = minimize(CMAES(x0, a.sigma, a.population, a.seed), cost, a.generations,
+                         start, each)
     best = genome(best_x)
     best.save(a.out)
-    flapping, locked = measure(best), measure(locked_wings(best))
-    print(json.dumps({"gait": flapping[0] | {"power_per_kg": flapping[1]},
-                      "locked": None if locked is None else
-                      locked[0] | {"power_per_kg": locked[1]}}))
+    report = {}
+    for name, g in (("gait", best), ("locked", locked_wings(best))):
+        got = measure(g)
+        report[name] = None if got is None else got[0] | {
+            "power_per_kg": got[1], "end": got[2].end_reason, "time_aloft": got[2].time_aloft}
+    print(json.dumps(report))
 
 
 if __name__ == "__main__":

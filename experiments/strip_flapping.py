@@ -34,6 +34,7 @@ import numpy as np
 
 from patagia.model.config import Config
 from patagia.search.cmaes import CMAES
+from patagia.search.optimizer import minimize
 from patagia.sim.episode import aero_params
 from patagia.sim.pyloop import coefficients
 
@@ -66,16 +67,8 @@ def wing(p, rho: float, speed: float, span: float, chord: float, stroke: float, 
 
 def _minimize(cost, x0: list[float], seed: int) -> np.ndarray:
     """CMA-ES (patagia.search.cmaes), 40 generations of 12, from x0 (radians)."""
-    opt = CMAES(np.array(x0), 0.15, 12, seed)
-    best_x, best_f = np.array(x0), cost(np.array(x0))
-    for _ in range(40):
-        xs = opt.ask()
-        fs = [cost(x) for x in xs]
-        opt.tell(xs, fs)
-        i = int(np.argmin(fs))
-        if fs[i] < best_f:
-            best_x, best_f = xs[i], fs[i]
-    return best_x
+    x = np.array(x0)
+    return minimize(CMAES(x, 0.15, 12, seed), cost, 40, cost(x))[0]
 
 
 def main() -> None:

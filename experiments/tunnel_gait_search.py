@@ -31,6 +31,7 @@ import numpy as np
 from patagia.model.config import Config
 from patagia.model.genome import Genome, locked_wings
 from patagia.search.cmaes import CMAES
+from patagia.search.optimizer import minimize
 from patagia.sim.develop import develop
 from patagia.sim.flight import FlightError
 from patagia.sim.tunnel import run_tunnel
@@ -102,19 +103,16 @@ def main() -> None:
 
         start = with_stroke(genome, *a.start_stroke)
     x0 = gait_vector(start, cycle)
-    opt = CMAES(x0, a.sigma, a.population, a.seed)
-    best_x, best_f = x0, cost(x0)
+    start_cost = cost(x0)
     print(f"locked: lift {locked.lift.mean:.0f} N, thrust {locked.thrust.mean:.1f} N, "
-          f"L/D {glide:.2f}, weight {locked.weight:.0f} N; start gait: cost {best_f:.1f}",
+          f"L/D {glide:.2f}, weight {locked.weight:.0f} N; start gait: cost {start_cost:.1f}",
           flush=True)
-    for gen in range(a.generations):
-        xs = opt.ask()
-        fs = [cost(x) for x in xs]
-        opt.tell(xs, fs)
-        i = int(np.argmin(fs))
-        if fs[i] < best_f:
-            best_x, best_f = xs[i], fs[i]
+
+    def each(gen: int, fs: list[float], best_x: np.ndarray, best_f: float) -> None:
         print(f"generation {gen}: best {min(fs):.1f}, so far {best_f:.1f}", flush=True)
+
+    best_x, _ = minimize(CMAES(x0, a.sigma, a.population, a.seed), cost, a.generations,
+                         start_cost, each)
     best = with_gait(genome, best_x, cycle)
     best.save(a.out)
     r, t_eq = measure(best)

@@ -311,3 +311,25 @@ def test_cmaes_state_round_trip_asks_what_the_original_would_have_asked():
     np.testing.assert_array_equal(b.best[0], a.best[0])
     assert b.best[1] == a.best[1]
     np.testing.assert_array_equal(b.mean, a.mean)
+
+
+def test_minimize_keeps_the_best_seen_and_the_start_until_beaten():
+    """search.optimizer.minimize (the experiments' CMA-ES loop): the best
+    (candidate, cost) over every generation, the start point while nothing
+    beats its cost, and `each` once a generation."""
+    from patagia.search.cmaes import CMAES
+    from patagia.search.optimizer import minimize
+
+    def cost(x):
+        return float(np.sum((x - 0.3) ** 2))
+
+    x0 = np.zeros(3)
+    seen = []
+    best_x, best_f = minimize(CMAES(x0, 0.2, 8, 0), cost, 30, cost(x0),
+                              lambda g, fs, bx, bf: seen.append((g, min(fs), bf)))
+    assert [g for g, _, _ in seen] == list(range(30))
+    assert best_f == min(min(f for _, f, _ in seen), cost(x0)) == cost(best_x) < 1e-3
+    assert all(b1 >= b2 for (_, _, b1), (_, _, b2) in zip(seen, seen[1:]))
+    x, f = minimize(CMAES(x0, 0.2, 8, 0), cost, 3, start=-1.0)  # nothing beats the start
+    np.testing.assert_array_equal(x, x0)
+    assert f == -1.0

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -34,6 +34,26 @@ def best_index(fitness: Sequence[float] | np.ndarray) -> int:
     """Index of the lowest fitness, the first of equals; NaN counts as the worst."""
     f = np.asarray(fitness, dtype=np.float64)
     return int(np.argmin(np.where(np.isnan(f), np.inf, f)))
+
+
+def minimize(opt: Optimizer, cost: Callable[[np.ndarray], float], generations: int,
+             start: float = math.inf,
+             each: Callable[[int, list[float], np.ndarray, float], None] | None = None
+             ) -> tuple[np.ndarray, float]:
+    """`generations` generations of `opt` on `cost` (lower is better): the best
+    (candidate, cost) seen, the start point (cost `start`) until a candidate
+    beats it. `each(generation, costs, best candidate, best cost)` after each."""
+    best_x, best_f = opt.best[0], start
+    for gen in range(generations):
+        xs = opt.ask()
+        fs = [cost(x) for x in xs]
+        opt.tell(xs, fs)
+        i = best_index(fs)
+        if fs[i] < best_f:
+            best_x, best_f = xs[i], fs[i]
+        if each is not None:
+            each(gen, fs, best_x, best_f)
+    return best_x, best_f
 
 
 class Optimizer(ABC):
