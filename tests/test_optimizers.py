@@ -329,7 +329,7 @@ def test_minimize_keeps_the_best_seen_and_the_start_until_beaten():
                               lambda g, fs, bx, bf: seen.append((g, min(fs), bf)))
     assert [g for g, _, _ in seen] == list(range(30))
     assert best_f == min(min(f for _, f, _ in seen), cost(x0)) == cost(best_x) < 1e-3
-    assert all(b1 >= b2 for (_, _, b1), (_, _, b2) in zip(seen, seen[1:]))
+    assert all(b1 >= b2 for (_, _, b1), (_, _, b2) in zip(seen, seen[1:], strict=False))
     x, f = minimize(CMAES(x0, 0.2, 8, 0), cost, 3, start=-1.0)  # nothing beats the start
     np.testing.assert_array_equal(x, x0)
     assert f == -1.0
