@@ -7,7 +7,8 @@ hold every section: one file serves several commands; only `--set` is checked.
 What each flight reads (checked in the code, not guessed):
 - developing a genome (sim/develop.py) and checking it against the ranges
   (model/genome.py): every genome key but tail_twist, servo.*, sim.substep,
-  sim.gravity, aero.film_subdivisions;
+  sim.gravity, sim.controller, aero.film_subdivisions (an exported MJCF: no
+  sim.controller, which the core reads);
 - the C++ episode (sim/episode.py `episode_settings`): aero.*, sim.*, and
   fitness.steps when no length is given, fitness.ka/kb/kc (eq. 11, the
   `fitness` a flight reports), fitness.cull_fraction with a cull threshold
@@ -66,7 +67,7 @@ def _table() -> dict[str, tuple[frozenset[str], frozenset[str] | None]]:
         # the tunnel holds the fuselage: it reads no start (sim.speed, sim.roll_rate) but
         # flies under every other flight key; it scores nothing (no fitness keys)
         "tunnel": (flight - _keys("sim", "speed", "roll_rate"), None),
-        "export-mjcf": (genome | _keys("servo", "omega", "zeta", "armature")
+        "export-mjcf": (genome | _keys("servo", "omega", "zeta", "armature", "elastic")
                         | _keys("sim", "substep", "gravity"), None),
         "genome random": (_keys("genome", "body_radius", "body_length", "segments",
                                 "segment_length", "psi", "theta", "cycle", "control_points",
