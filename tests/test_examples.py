@@ -108,9 +108,9 @@ def test_example_random_path_brains_fly_the_held_out_paths_as_recorded(creature,
 def test_the_flapper_flaps_and_sinks_half_as_fast_as_its_locked_glide():
     """examples/flapper.json with examples/flapper.toml (examples/README.md): a
     stroke of at least 30° at a Strouhal number of 0.2-0.4 within 200 W/kg,
-    sinking at most half as fast as its own wings locked, over 40 s, well before
-    its spiral instability shows (at 50-65 s here; the round-off that seeds it
-    differs between CPUs). As recorded: 1.53 against 3.71 m/s."""
+    aloft 100 s and sinking at most half as fast as its own wings locked, at
+    flapper.toml's 0.0025 s substep (at 0.005 s it rolls off after a minute).
+    As recorded: 1.67 against 3.73 m/s at 186 W/kg."""
     from patagia.model.config import preset
     from patagia.model.genome import locked_wings
     from patagia.sim import metrics
@@ -121,13 +121,15 @@ def test_the_flapper_flaps_and_sinks_half_as_fast_as_its_locked_glide():
     got = {}
     for name, g in (("gait", genome), ("locked", locked_wings(genome))):
         creature = develop(g, cfg)
-        flight = fly_one(creature, cfg, steps=800)
+        flight = fly_one(creature, cfg, steps=2000)  # 100 s
         assert flight.result.end_reason == "timeout"
         got[name] = metrics.flight_metrics(creature, flight) | {
             "power": flight.result.mean_power_per_kg}
     gait, locked = got["gait"], got["locked"]
     assert gait["stroke_amplitude_deg"] >= 30.0 and 0.2 <= gait["strouhal"] <= 0.4
     assert gait["power"] <= 200.0
-    assert gait["steady_sink_rate"] == pytest.approx(1.53, rel=0.03)
-    assert locked["steady_sink_rate"] == pytest.approx(3.71, rel=0.03)
+    assert cfg.sim.substep == 0.0025
+    assert gait["steady_sink_rate"] == pytest.approx(1.67, rel=0.03)
+    assert gait["power"] == pytest.approx(186.1, rel=0.03)
+    assert locked["steady_sink_rate"] == pytest.approx(3.73, rel=0.03)
     assert gait["steady_sink_rate"] <= 0.5 * locked["steady_sink_rate"]

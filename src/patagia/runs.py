@@ -2,10 +2,10 @@
 the one place that knows what a run folder holds.
 
 Layout (JSON and CSV only, never pickle):
-  meta.json                  format tag, stage ("stage1"/"stage2"), seed
+  meta.json                  format tag, stage ("stage1"/"stage2"/"gait"), seed
   config.toml                the configuration the run uses
   history.csv                one row per finished generation
-  generations/gen_NNNN.json  best of each generation (stage 1: genome, stage 2: brain)
+  generations/gen_NNNN.json  best of each generation (stage 1, gait: genome; stage 2: brain)
   checkpoint.json            the last finished generation (+ checkpoint.prev.json,
                              the one before)
   best.json, best.xml        the best genome (stage 2: brain) and the creature's
@@ -17,6 +17,8 @@ Layout (JSON and CSV only, never pickle):
                              path's waypoints, the start brain)
   validation.json            stage 2 on random paths: the last generations' bests
                              judged on other random paths, and the one kept as best
+  gait.json, report.json     a gait search (`patagia gait`): the body and the start
+                             gait; the best gait's flight beside its wings locked
   plots/                     `patagia plot RUN`'s figures (made from the run, so
                              --overwrite removes them with it)
   .lock                      while a process runs it: its lock and process id
@@ -58,7 +60,7 @@ VERSION = 1
 # files and folders a run writes (the layout above); --overwrite removes only these
 RUN_FILES = ("meta.json", "config.toml", "history.csv", "checkpoint.json",
              "checkpoint.prev.json", "best.json", "best.xml", "init.json", "train.json",
-             "trim.json", "validation.json")
+             "trim.json", "validation.json", "gait.json", "report.json")
 RUN_DIRS = ("generations", "plots")
 LOCK_FILE = ".lock"
 # a finished generation's file (gen_NNNN.json, more digits past 9999)

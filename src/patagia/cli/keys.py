@@ -67,6 +67,8 @@ def _table() -> dict[str, tuple[frozenset[str], frozenset[str] | None]]:
         # the tunnel holds the fuselage: it reads no start (sim.speed, sim.roll_rate) but
         # flies under every other flight key; it scores nothing (no fitness keys)
         "tunnel": (flight - _keys("sim", "speed", "roll_rate"), None),
+        # the gait search flies gait.steps (no fitness keys: it scores its own cost)
+        "gait": (flight | _section("gait"), None),
         "export-mjcf": (genome | _keys("servo", "omega", "zeta", "armature", "elastic")
                         | _keys("sim", "substep", "gravity"), None),
         "genome random": (_keys("genome", "body_radius", "body_length", "segments",

@@ -180,10 +180,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _register_extensions(sub) -> None:
-    """The stage, view, demo and tunnel subcommands, each in its own module of this package."""
-    from . import demo, evolve, plot, render, train, tunnel, view
+    """The stage, view, demo, tunnel and gait subcommands, each in its own module of
+    this package."""
+    from . import demo, evolve, gait, plot, render, train, tunnel, view
 
-    for mod in (evolve, train, render, plot, view, demo, tunnel):
+    for mod in (evolve, train, gait, render, plot, view, demo, tunnel):
         mod.register_cli(sub, _common)
 
 

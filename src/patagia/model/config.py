@@ -184,6 +184,24 @@ class Stage1Config:
 
 
 @dataclass
+class GaitConfig:
+    """`patagia gait` (not in the paper; docs/model.md "Gait search"): CMA-ES
+    over a kept body's wing gait (model/gait.py), each candidate flown
+    `steps` control steps from sim.speed; its cost is the steady sink rate plus
+    penalties for servo power above `power_budget`, a Strouhal number below
+    `min_strouhal` and a root stroke below `min_stroke` (stages/gait.py)."""
+
+    population: int = field(default=16, metadata=_rng(2, 10**6))
+    generations: int = field(default=160, metadata=_rng(0, 10**6))
+    sigma: float = field(default=0.3, metadata=_rng(1e-6, 100.0))  # CMA-ES's first step
+    steps: int = field(default=1200, metadata=_rng(1, 10**7))  # a flight: 60 s
+    points: int = field(default=4, metadata=_rng(2, 4))  # 4 (stroke and feather) or 2
+    power_budget: float = field(default=180.0, metadata=_rng(0.0, 1e9))  # W/kg
+    min_strouhal: float = field(default=0.22, metadata=_rng(0.0, 10.0))
+    min_stroke: float = field(default=32.0, metadata=_rng(0.0, 180.0))  # degrees
+
+
+@dataclass
 class Stage2Config:
     """The path-following network and its GA (DESIGN.md §2.6)."""
 
@@ -270,6 +288,7 @@ class Config:
     ga: GAConfig = field(default_factory=GAConfig)
     stage2: Stage2Config = field(default_factory=Stage2Config)
     stage1: Stage1Config = field(default_factory=Stage1Config)
+    gait: GaitConfig = field(default_factory=GaitConfig)
 
     # ------------------------------------------------------------------ I/O
     def to_dict(self) -> dict[str, Any]:
@@ -381,6 +400,8 @@ class Config:
         if self.sim.controller not in ("cosine", "fourier"):
             raise ConfigError(f"sim.controller = {self.sim.controller!r}: expected 'cosine' or "
                               "'fourier'")
+        if self.gait.points not in (2, 4):
+            raise ConfigError(f"gait.points = {self.gait.points}: expected 2 or 4")
         if self.stage2.gyro not in ("rate", "gravity"):
             raise ConfigError(f"stage2.gyro = {self.stage2.gyro!r}: expected 'rate' or "
                               "'gravity'")
@@ -427,6 +448,10 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                   "stage2.from_trim": True, "stage2.gyro": "gravity",
                   "stage2.population": 24, "stage2.generations": 150,
                   "stage2.tail_motion_weight": 5.0, "stage2.validation_paths": 10},
+        # the research options without which no gait beat its own glide by more
+        # than 4% (benchmarks/RESULTS.md, docs/model.md "Gait search")
+        "gait": {"sim.controller": "fourier", "servo.elastic": 1.0,
+                 "servo.torque_limit": 50.0, "genome.spar_hollow": 0.75, "sim.speed": 22.0},
     },
     "paper": {},
 }
@@ -434,7 +459,7 @@ PRESET_NAMES = tuple(PRESETS)
 
 
 def preset(name: str, command: str) -> Config:
-    """Config() with preset `name`'s settings for `command` (evolve, train; other
+    """Config() with preset `name`'s settings for `command` (evolve, train, gait; other
     commands have none) on top."""
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r} (known: {', '.join(PRESET_NAMES)})")

@@ -370,10 +370,10 @@ def compare_figure(runs: list[tuple[str, dict[str, np.ndarray], int | None]],
     """Several runs of one stage side by side, one colour a run: the best fitness
     per generation, and below it the aloft fraction (stage 1) or the best
     individual's completion (stage 2, whose fitness is lower-better; values at or
-    above `penalty`, eq. 13's P, are left off scale). `runs`:
-    (label, history, population)."""
+    above `penalty`, eq. 13's P, are left off scale) or its steady sink (a gait
+    search, whose cost is lower-better). `runs`: (label, history, population)."""
     plt = _pyplot()
-    below = "aloft" if stage == "stage1" else "best_completion"
+    below = {"stage1": "aloft", "stage2": "best_completion", "gait": "best_sink"}[stage]
     fig, axes = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
     colors = plt.get_cmap("tab10" if len(runs) <= 10 else "tab20")
     for k, (label, h, population) in enumerate(runs):
@@ -383,7 +383,7 @@ def compare_figure(runs: list[tuple[str, dict[str, np.ndarray], int | None]],
             v = h[below] / population if below == "aloft" and population else h[below]
             axes[1].plot(h["generation"], v, color=c, lw=1.5, label=label)
     better = "higher" if stage == "stage1" else "lower"
-    axes[0].set_ylabel(f"best fitness ({better} is better)")
+    axes[0].set_ylabel(f"best {'cost' if stage == 'gait' else 'fitness'} ({better} is better)")
     title = f"{len(runs)} runs compared"
     if stage == "stage2" and penalty is not None:  # eq. 13's groups would set the scale
         best = {"best": np.concatenate([h["best"] for _, h, _ in runs])}
@@ -392,9 +392,12 @@ def compare_figure(runs: list[tuple[str, dict[str, np.ndarray], int | None]],
             axes[0].set_ylim(*span)
             title += " (generations whose best is penalised: off scale)"
     axes[0].set_title(title)
-    axes[1].set_ylabel("aloft the whole flight (fraction)" if below == "aloft"
-                       else "completion of the best")
-    axes[1].set_ylim(-0.02, 1.02)
+    if stage == "gait":
+        axes[1].set_ylabel("the best's steady sink (m/s)")
+    else:
+        axes[1].set_ylabel("aloft the whole flight (fraction)" if below == "aloft"
+                           else "completion of the best")
+        axes[1].set_ylim(-0.02, 1.02)
     axes[1].set_xlabel("generation")
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -416,7 +419,7 @@ def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
     for src, name in zip(sources, names, strict=True):
         folder = Path(src)
         stage = run_stage(folder) if folder.is_dir() else None
-        if stage not in ("stage1", "stage2"):
+        if stage not in ("stage1", "stage2", "gait"):
             raise InputError(f"{src}: not a run folder (comparing needs run folders, each "
                              "with meta.json and history.csv)")
         stages.add(stage)
@@ -424,6 +427,8 @@ def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
             cfg = Config.load(folder / "config.toml")
             if stage == "stage1":
                 population = cfg.ga.population
+            elif stage == "gait":
+                population = cfg.gait.population
             else:
                 population = cfg.stage2.population
                 penalties.append(cfg.stage2.penalty_heading)
@@ -432,7 +437,7 @@ def compare_runs(sources: list[str], out: Path, svg: bool = False) -> Path:
         label = name if names.count(name) == 1 else src
         runs.append((label, read_history(folder / "history.csv"), population))
     if len(stages) > 1:
-        raise InputError("cannot compare stage-1 and stage-2 runs in one figure")
+        raise InputError(f"cannot compare runs of {' and '.join(sorted(stages))} in one figure")
     out.mkdir(parents=True, exist_ok=True)
     return save_figure(compare_figure(runs, stages.pop(), min(penalties, default=None)),
                        out, "compare", svg)
@@ -451,6 +456,46 @@ def path_fitness_range(history: dict[str, np.ndarray],
     lo, hi = float(v.min()), float(v.max())
     pad = 0.08 * max(hi - lo, 1e-3 * max(abs(lo), abs(hi)), 1e-9)
     return lo - pad, hi + 4 * pad  # head room for the off-scale triangles
+
+
+def gait_figure(history: dict[str, np.ndarray], budget: float | None = None,
+                failed: float | None = None) -> Figure:
+    """A gait search's run (`patagia gait`, stages/gait.py): the cost per
+    generation (lower is better; a generation's mean and median shown up to
+    `failed`, the cost of a failed flight), and below it the best candidate's
+    steady sink and servo power (with the power budget)."""
+    plt = _pyplot()
+    gen = history["generation"]
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    ax = axes[0]
+    ax.plot(gen, history["best"], label="best", color="tab:blue", lw=2)
+    ax.plot(gen, np.minimum.accumulate(history["best"]), label="best so far",
+            color="black", lw=1, ls=":")
+    for key, color in (("median", "tab:green"), ("mean", "tab:orange")):
+        if key in history:
+            v = history[key] if failed is None else np.where(history[key] < failed,
+                                                              history[key], np.nan)
+            ax.plot(gen, v, label=key, color=color, lw=1.2, ls="--" if key == "median" else "-")
+    ax.set_ylabel("cost (lower is better)")
+    ax.set_title("Gait search over generations")
+    ax.legend(fontsize=8)
+    for ax, key, label, color in ((axes[1], "best_sink", "best's steady sink (m/s)", "tab:blue"),
+                                  (axes[2], "best_power", "best's servo power (W/kg)",
+                                   "tab:red")):
+        if key in history:
+            ax.plot(gen, history[key], color=color, lw=1.5, marker="." if len(gen) < 40 else "")
+        ax.set_ylabel(label)
+    if budget is not None:
+        axes[2].axhline(budget, color="gray", lw=1, ls="--", label="budget")
+        axes[2].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("generation")
+    from matplotlib.ticker import MaxNLocator
+
+    axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
+    fig.tight_layout()
+    return fig
 
 
 def path_fitness_figure(history: dict[str, np.ndarray], population: int | None = None,
@@ -639,7 +684,12 @@ def write_figures(source: str, cfg: Config, out: Path, svg: bool = False,
         # fractions need the run's own population size, known from its config.toml
         population = cfg.ga.population if (what.history.parent / "config.toml").exists() \
             else None
-        figures["fitness"] = lambda: fitness_figure(history, population)
+        if run_stage(what.history.parent) == "gait":
+            from ..model.gait import FAILED
+
+            figures["gait"] = lambda: gait_figure(history, cfg.gait.power_budget, FAILED)
+        else:
+            figures["fitness"] = lambda: fitness_figure(history, population)
     if what.path_history is not None:
         history2 = read_history(what.path_history)
         c2 = what.path_config

@@ -1,0 +1,195 @@
+"""`patagia gait`: the gait space (model/gait.py), the search's cost and its
+run folder (stages/gait.py), as a user runs it."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from patagia import cli
+from patagia.model import gait
+from patagia.model.config import Config, preset
+from patagia.model.genome import Genome
+from patagia.stages import gait as stage
+
+EX = Path(__file__).resolve().parents[1] / "examples"
+BODY = EX / "glider.json"
+SMALL = ["--set", "gait.population=4", "--set", "gait.steps=200", "--quiet"]  # 10 s flights
+
+
+def _body(cfg: Config) -> dict:
+    return Genome.load(BODY, cfg.genome).to_dict()
+
+
+def test_a_four_point_gait_is_a_stroke_and_a_feather_in_quadrature():
+    cfg = preset("patagia", "gait")
+    x = np.zeros(gait.size(4))
+    x[0] = 1.0                            # the longest cycle
+    x[1:4] = [0.4, -0.2, 0.1]             # the root: stroke a, feather b, mean m
+    x[-1] = -0.5                          # the tail bend, half its range
+    d = gait.apply(_body(cfg), x, 4, cfg.genome.cycle)
+    assert d["control_points"] == 4 and d["cycle"] == pytest.approx(cfg.genome.cycle[1])
+    root = d["segments"][0]
+    assert root["theta_controller"] == pytest.approx(
+        [0.1 - 0.2, 0.1 + 0.4, 0.1 + 0.2, 0.1 - 0.4])  # m + a·sin + b·cos at 0, ¼, ½, ¾
+    assert root["psi_controller"] == [0.0] * 4
+    for s in d["segments"][1:]:  # the other segments still (their x are 0; past 4: held)
+        assert s["theta_controller"] == [0.0] * 4
+    assert d["tail"]["bend"] == pytest.approx(-0.5 * gait.BEND)
+    Genome.from_dict(d, cfg.genome)  # a genome the ranges accept
+    clipped = gait.apply(_body(cfg), np.full(gait.size(4), 5.0), 4, cfg.genome.cycle)
+    assert max(max(s["theta_controller"]) for s in clipped["segments"]) == 1.0
+
+
+def test_a_two_point_gait_moves_theta_and_psi_in_phase_or_antiphase():
+    cfg = preset("patagia", "gait")
+    x = np.zeros(gait.size(2))
+    x[1:5] = [0.3, 0.1, -0.2, 0.05]
+    d = gait.apply(_body(cfg), x, 2, cfg.genome.cycle)
+    assert d["segments"][0]["theta_controller"] == pytest.approx([0.4, -0.2])
+    assert d["segments"][0]["psi_controller"] == pytest.approx([-0.15, 0.25])
+    with pytest.raises(ValueError, match="values"):
+        gait.apply(_body(cfg), np.zeros(3), 2, cfg.genome.cycle)
+    with pytest.raises(ValueError, match="control points"):
+        gait.apply(_body(cfg), x, 3, cfg.genome.cycle)
+
+
+def test_the_start_is_a_root_stroke_at_a_03_s_cycle_with_the_bodys_tail():
+    cfg = preset("patagia", "gait")
+    body = _body(cfg)
+    d = gait.apply(body, gait.start(body, 4), 4, cfg.genome.cycle)
+    assert d["cycle"] == pytest.approx(0.3)
+    assert np.ptp(d["segments"][0]["theta_controller"]) == pytest.approx(1.0)
+    assert d["tail"]["bend"] == pytest.approx(body["tail"]["bend"])
+
+
+def test_the_cost_is_the_steady_sink_plus_its_penalties():
+    cfg = preset("patagia", "gait")
+    g = cfg.gait
+    ok = {"end": "timeout", "steady_sink_rate": 2.0, "power_per_kg": g.power_budget,
+          "strouhal": g.min_strouhal, "stroke_amplitude_deg": g.min_stroke}
+    assert gait.cost(ok, g) == 2.0
+    assert gait.cost(ok | {"power_per_kg": g.power_budget + 20}, g) == \
+        pytest.approx(2.0 + 20 * gait.POWER_WEIGHT)
+    assert gait.cost(ok | {"strouhal": None}, g) == \
+        pytest.approx(2.0 + g.min_strouhal * gait.STROUHAL_WEIGHT)
+    assert gait.cost(ok | {"stroke_amplitude_deg": g.min_stroke - 10}, g) == \
+        pytest.approx(2.0 + 10 * gait.STROKE_WEIGHT)
+    assert gait.cost(ok | {"end": "ground"}, g) == gait.FAILED
+    assert gait.cost(None, g) == gait.FAILED
+
+
+def _history(out: Path) -> list[dict[str, str]]:
+    with open(out / "history.csv", newline="") as f:
+        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(f)]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """A 4-generation search flown straight through, on one thread."""
+    out = tmp_path_factory.mktemp("gait") / "run"
+    assert cli.main(["gait", str(BODY), "--out", str(out), "--seed", "5",
+                     "--set", "gait.generations=4", *SMALL]) == 0
+    return out
+
+
+def test_a_search_writes_its_run_and_beats_or_keeps_its_start(reference, capsys):
+    out = reference
+    for name in ("meta.json", "config.toml", "gait.json", "history.csv", "checkpoint.json",
+                 "best.json", "best.xml", "report.json"):
+        assert (out / name).is_file(), name
+    assert len(list((out / "generations").glob("gen_*.json"))) == 4
+    cfg = Config.load(out / "config.toml")
+    assert cfg.sim.controller == "fourier" and cfg.servo.elastic == 1.0  # the gait preset
+    report = json.loads((out / "report.json").read_text())
+    history = _history(out)
+    assert report["cost"] <= min(float(r["best"]) for r in history)
+    best = Genome.load(out / "best.json", cfg.genome)
+    body = Genome.load(BODY, cfg.genome).to_dict()
+    got = best.to_dict()
+    assert [s["length"] for s in got["segments"]] == [s["length"] for s in body["segments"]]
+    assert got["body"] == body["body"]
+    # the best flies again as the report says
+    flown = stage.fly_gait(best, cfg)
+    assert flown == report["gait"]
+    assert gait.cost(flown, cfg.gait) == report["cost"]
+
+
+def test_a_search_resumed_with_more_generations_and_on_two_threads_ends_the_same(
+        reference, tmp_path):
+    out = tmp_path / "run"
+    assert cli.main(["gait", str(BODY), "--out", str(out), "--seed", "5", "--workers", "2",
+                     "--set", "gait.generations=2", *SMALL]) == 0
+    assert cli.main(["gait", "--out", str(out), "--resume", "--set", "gait.generations=4",
+                     "--quiet"]) == 0
+    assert _history(out) == _history(reference)
+    assert (out / "best.json").read_text() == (reference / "best.json").read_text()
+    assert (out / "report.json").read_text() == (reference / "report.json").read_text()
+
+
+def test_a_search_killed_mid_run_resumes_to_the_uninterrupted_result(reference, tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "patagia.cli", "gait", str(BODY), "--out", str(out),
+           "--seed", "5", "--set", "gait.generations=4", *SMALL]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (out / "checkpoint.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(p.pid, signal.SIGKILL)
+    assert p.wait() == -signal.SIGKILL  # killed in generation 1 or later, not finished
+    assert not (out / "best.json").exists()
+    done = subprocess.run([sys.executable, "-m", "patagia.cli", "gait", "--out", str(out),
+                           "--resume", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert _history(out) == _history(reference)
+    assert (out / "best.json").read_text() == (reference / "best.json").read_text()
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--out", "{out}"], "BODY is needed"),
+    ([str(BODY), "--out", "{out}", "--set", "gait.points=3"], "gait.points = 3"),
+    ([str(BODY), "--out", "{out}", "--set", "fitness.steps=3"], "does not use fitness.steps"),
+    ([str(BODY), "--out", "{out}", "--set", "gait.generations=0"], "at least 1"),
+    (["{out}/none.json", "--out", "{out}/run"], "no such genome file"),
+    (["--out", "{out}/nothing", "--resume"], "no run folder"),
+])
+def test_bad_input_is_one_line_and_exit_2(argv, says, tmp_path, capsys):
+    argv = [a.replace("{out}", str(tmp_path)) for a in argv]
+    assert cli.main(["gait", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and len(err.splitlines()) == 1, err
+
+
+def test_a_resume_refuses_a_body_and_a_changed_key(reference, capsys):
+    assert cli.main(["gait", str(BODY), "--out", str(reference), "--resume"]) == 2
+    assert "BODY cannot be used with --resume" in capsys.readouterr().err
+    assert cli.main(["gait", "--out", str(reference), "--resume",
+                     "--set", "gait.sigma=1"]) == 2
+    assert "only gait.generations can change" in capsys.readouterr().err
+
+
+def test_the_paper_preset_searches_under_table_1(tmp_path):
+    out = tmp_path / "run"
+    assert cli.main(["gait", str(BODY), "--out", str(out), "--preset", "paper",
+                     "--set", "gait.generations=1", *SMALL]) == 0
+    cfg = Config.load(out / "config.toml")
+    assert cfg.sim.controller == "cosine" and cfg.servo.elastic == 0.0
+    assert cfg.to_dict() | {"gait": {}} == Config().to_dict() | {"gait": {}}
+
+
+def test_plot_draws_a_gait_search_and_compares_two(reference, tmp_path):
+    from patagia.viz.plots import compare_runs
+
+    assert cli.main(["plot", str(reference), "-o", str(tmp_path / "plots")]) == 0
+    names = {p.name for p in (tmp_path / "plots").iterdir()}
+    assert "gait.png" in names and "fitness.png" not in names  # a cost, not eq. 11
+    assert compare_runs([str(reference), str(reference)], tmp_path / "cmp").is_file()
