@@ -57,6 +57,40 @@ def add_preset(p: argparse.ArgumentParser, what: str) -> None:
                    help=f"patagia (default): {what}; paper: the paper's Table 1 alone")
 
 
+def add_run_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """The flags of a command that writes a run folder (evolve, gait): --seed,
+    --workers, --out and --resume or --overwrite, --quiet; `what` names the
+    run in --resume's help."""
+    p.add_argument("--seed", type=SEED, default=None, help="random seed (default 0)")
+    p.add_argument("--workers", type=WORKERS, default=1, help="flight threads (results do not "
+                   "depend on it)")
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help=f"continue the {what} in DIR from its last finished generation")
+    mode.add_argument("--overwrite", action="store_true",
+                      help="replace the run in DIR (removes only run files)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def resumed_config(args: argparse.Namespace, out: Path, seed: int,
+                   resumable: tuple[str, ...]) -> Config:
+    """The config a `--resume` of the run in `out` (of seed `seed`) goes on
+    with: its config.toml, with the --set items that change only `resumable`
+    keys; a --seed other than the run's, or a --set of another key that would
+    change the run, is refused (one line)."""
+    if args.seed is not None and args.seed != seed:
+        raise UsageError(f"--seed {args.seed}: the run in {out} uses seed {seed}")
+    refuse_unused(args)
+    cfg = Config.load(out / "config.toml")
+    for item, key, saved in cfg.changes(args.set or []):
+        if key not in resumable:
+            raise UsageError(f"--set {item!r}: the run has {key} = {saved!r}, and only "
+                             f"{', '.join(resumable)} can change on --resume")
+    cfg.apply_overrides(args.set or [])
+    return cfg
+
+
 def given_keys(args: argparse.Namespace) -> set[str]:
     """The config keys this command line gives itself: its --set items' and every
     key of its --config file (what a setting derived from the creature leaves)."""

@@ -6,11 +6,16 @@ import argparse
 from pathlib import Path
 
 from ..errors import UsageError
-from ..model.config import Config
 from ..runs import RunDir, RunDirError
 from ..stages.stage1 import RESUMABLE_KEYS, STAGE, evolve, seed_population
-from .common import SEED, WORKERS, add_preset, check_run_folder, command_config, examples
-from .keys import refuse_unused
+from .common import (
+    add_preset,
+    add_run_arguments,
+    check_run_folder,
+    command_config,
+    examples,
+    resumed_config,
+)
 
 
 def cmd_evolve(args: argparse.Namespace) -> int:
@@ -32,15 +37,7 @@ def cmd_evolve(args: argparse.Namespace) -> int:
             seed = meta.get("seed", 0)
             if not isinstance(seed, int) or isinstance(seed, bool):
                 raise UsageError(f"{out / 'meta.json'}: seed {seed!r}, expected an integer")
-            if args.seed is not None and args.seed != seed:
-                raise UsageError(f"--seed {args.seed}: the run in {out} uses seed {seed}")
-            refuse_unused(args)
-            cfg = Config.load(out / "config.toml")
-            for item, key, saved in cfg.changes(args.set or []):
-                if key not in RESUMABLE_KEYS:
-                    raise UsageError(f"--set {item!r}: the run has {key} = {saved!r}, and only "
-                                     f"{', '.join(RESUMABLE_KEYS)} can change on --resume")
-            cfg.apply_overrides(args.set or [])
+            cfg = resumed_config(args, out, seed, RESUMABLE_KEYS)
         else:
             cfg = command_config(args)
             seed = 0 if args.seed is None else args.seed
@@ -69,19 +66,10 @@ def register_cli(subparsers, common) -> None:
                    "patagia evolve --out runs/small --set ga.population=60 "
                    "--set ga.generations=20",
                    "patagia evolve --out runs/small --resume --set ga.generations=40"))
-    p.add_argument("--seed", type=SEED, default=None, help="random seed (default 0)")
-    p.add_argument("--workers", type=WORKERS, default=1, help="flight threads (results do not "
-                   "depend on it)")
-    p.add_argument("--out", required=True, metavar="DIR", help="run folder")
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--resume", action="store_true",
-                      help="continue the run in DIR from its last finished generation")
-    mode.add_argument("--overwrite", action="store_true",
-                      help="replace the run in DIR (removes only run files)")
+    add_run_arguments(p, "run")
     p.add_argument("--init", metavar="RUN_OR_GENOME", help="start generation 0 from this "
                    "stage-1 run's last population (fittest first) or this genome file, "
                    "then random genomes, all flown under this run's config")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--ray", metavar="ADDRESS", help="fly on the Ray cluster at HOST:PORT "
                    "('auto': the one started here; --workers threads per task)")
     add_preset(p, "eq. 11 with the energy-holding term, 30 s flights started with a roll, "

@@ -7,11 +7,16 @@ import argparse
 from pathlib import Path
 
 from ..errors import UsageError
-from ..model.config import Config
 from ..runs import RunDir, RunDirError, load_creature_genome
 from ..stages.gait import RESUMABLE_KEYS, STAGE, search
-from .common import SEED, WORKERS, add_preset, check_run_folder, command_config, examples
-from .keys import refuse_unused
+from .common import (
+    add_preset,
+    add_run_arguments,
+    check_run_folder,
+    command_config,
+    examples,
+    resumed_config,
+)
 
 
 def cmd_gait(args: argparse.Namespace) -> int:
@@ -24,18 +29,9 @@ def cmd_gait(args: argparse.Namespace) -> int:
                     what = "BODY" if flag == "body" else f"--{flag}"
                     raise UsageError(f"{what} cannot be used with --resume: the run folder's "
                                      "own is used")
-            meta = RunDir.open(out, STAGE).meta()
-            if args.seed is not None and args.seed != meta["seed"]:
-                raise UsageError(f"--seed {args.seed}: the run in {out} uses seed "
-                                 f"{meta['seed']}")
-            refuse_unused(args)
-            cfg = Config.load(out / "config.toml")
-            for item, key, saved in cfg.changes(args.set or []):
-                if key not in RESUMABLE_KEYS:
-                    raise UsageError(f"--set {item!r}: the run has {key} = {saved!r}, and only "
-                                     f"{', '.join(RESUMABLE_KEYS)} can change on --resume")
-            cfg.apply_overrides(args.set or [])
-            body, seed = None, meta["seed"]
+            seed = RunDir.open(out, STAGE).meta()["seed"]
+            cfg = resumed_config(args, out, seed, RESUMABLE_KEYS)
+            body = None
         else:
             if not args.body:
                 raise UsageError("BODY is needed (a genome file or stage-1 run folder) unless "
@@ -68,16 +64,7 @@ def register_cli(subparsers, common) -> None:
                    "patagia gait --out runs/flapper --resume --set gait.generations=200"))
     p.add_argument("body", nargs="?", help="genome file or stage-1 run folder whose body is "
                    "kept (not with --resume)")
-    p.add_argument("--seed", type=SEED, default=None, help="random seed (default 0)")
-    p.add_argument("--workers", type=WORKERS, default=1, help="flight threads (results do not "
-                   "depend on it)")
-    p.add_argument("--out", required=True, metavar="DIR", help="run folder")
-    mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--resume", action="store_true",
-                      help="continue the search in DIR from its last finished generation")
-    mode.add_argument("--overwrite", action="store_true",
-                      help="replace the run in DIR (removes only run files)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    add_run_arguments(p, "search")
     add_preset(p, "elastic wings, the Fourier controller, servos 5x as strong, hollow spars, "
                "a level start at 22 m/s; 160 x 16 flights of 60 s")
     common(p, "gait.generations=40")
