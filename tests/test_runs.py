@@ -75,6 +75,33 @@ def test_a_checkpoint_keeps_the_previous_one(tmp_path):
     assert runs.load_checkpoint(run.previous_checkpoint_path, "stage1")["generation"] == 1
 
 
+def test_a_checkpoint_is_never_missing_while_the_next_one_is_written(tmp_path, monkeypatch):
+    """Keeping the previous checkpoint once moved checkpoint.json away before the
+    new one took its name: a reader (or a kill) in between found none. Now
+    every rename leaves it in place, the old one or the new; and where the
+    system has no hard links, the previous one is a copy."""
+    from patagia import files
+
+    run = RunDir(tmp_path)
+    run.write_checkpoint("stage1", {"generation": 0})
+    real = os.replace
+    seen = []
+
+    def replace(src, dst):
+        seen.append(run.checkpoint_path.exists())
+        real(src, dst)
+
+    monkeypatch.setattr(files.os, "replace", replace)
+    run.write_checkpoint("stage1", {"generation": 1})
+    assert seen and all(seen)
+    monkeypatch.setattr(files.os, "link", lambda *a, **k: (_ for _ in ()).throw(OSError()))
+    run.write_checkpoint("stage1", {"generation": 2})
+    assert runs.load_checkpoint(run.checkpoint_path, "stage1")["generation"] == 2
+    assert runs.load_checkpoint(run.previous_checkpoint_path, "stage1")["generation"] == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint.json",
+                                                          "checkpoint.prev.json"]
+
+
 def test_a_brain_is_saved_atomically(tmp_path):
     import numpy as np
 

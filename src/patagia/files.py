@@ -58,8 +58,19 @@ def fsync_dir(folder: str | Path) -> None:
 
 
 def _replace(tmp: Path, path: Path, keep_previous: Path | None) -> None:
+    """`tmp` renamed over `path`; with `keep_previous`, the file it replaces goes
+    there first, by a second name (a hard link, or a copy where the system has
+    none) renamed over it, so that `path` is never missing: a reader, or a kill,
+    between the two renames finds the old file or the new one."""
     if keep_previous is not None and path.exists():
-        os.replace(path, keep_previous)
+        second = temporary_path(keep_previous)
+        second.unlink(missing_ok=True)
+        try:
+            os.link(path, second, follow_symlinks=False)
+        except OSError:
+            with open(path, "rb") as src, os.fdopen(_create_fresh(second), "wb") as dst:
+                dst.write(src.read())
+        os.replace(second, keep_previous)
     os.replace(tmp, path)
     fsync_dir(path.parent)
 
