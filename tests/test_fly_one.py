@@ -101,3 +101,18 @@ def test_sound_cuts_every_row_field_before_a_blow_up(creature, cfg, brain):
     assert blown.result is f.result
     q[0, 0] = np.inf
     assert dataclasses.replace(f, qpos=q).sound().rows == 1  # the start, at least
+
+
+def test_fly_many_gives_fly_ones_flights_on_any_number_of_threads(cfg):
+    from patagia.sim.flight import fly_many
+
+    creatures = [develop(random_genome(np.random.default_rng(s), cfg.genome), cfg)
+                 for s in range(3)]
+    one = [fly_one(c, cfg, 40) for c in creatures]
+    for threads in (1, 2):
+        many = fly_many(creatures, cfg, 40, threads)
+        for a, b in zip(one, many, strict=True):
+            assert b is not None and b.outputs is None and b.path is None
+            for f in ("time", "qpos", "qvel", "joint_target", "energy", "tail"):
+                assert np.array_equal(getattr(a, f), getattr(b, f)), f
+            assert a.result.metrics() == b.result.metrics()

@@ -100,13 +100,30 @@ def fly_one(creature: Creature, cfg: Config, steps: int | None = None,
         settings.abort_on_heading_failure = False
         result = fly([creature], settings, 1, [core_brain(brain.layout, brain.weights)],
                      [core_path(path, cfg)])[0]
-    rec = result.recording
-    if result.error or rec is None:
+    if result.error or result.recording is None:
         raise FlightError(f"simulation failed: {result.error or 'nothing was recorded'}")
+    return _recorded(result, cfg, path)
+
+
+def fly_many(creatures: list[Creature], cfg: Config, steps: int | None = None,
+             threads: int = 1) -> list[Flight | None]:
+    """Fly each creature (no brain) for `steps` control steps (default:
+    fitness.steps) on `threads` threads of the C++ loop, recording every step:
+    the flights in order, None for one MuJoCo could not fly. The same flights
+    as `fly_one`'s, whatever `threads`."""
+    settings = episode_settings(cfg, steps=cfg.fitness.steps if steps is None else steps,
+                                record=True)
+    return [None if r.error or r.recording is None else _recorded(r, cfg, None)
+            for r in fly(creatures, settings, threads)]
+
+
+def _recorded(result: Result, cfg: Config, path: FlightPath | None) -> Flight:
+    """The Flight of a result with its recording."""
+    rec = result.recording
     return Flight(
         result=result, time=np.asarray(rec["time"]), qpos=np.asarray(rec["qpos"]),
         qvel=np.asarray(rec["qvel"]), joint_target=np.asarray(rec["target"]),
         energy=np.asarray(rec["energy"]), tail=np.asarray(rec["tail_pose"]),
-        outputs=None if brain is None else np.asarray(rec["outputs"]),
+        outputs=None if path is None else np.asarray(rec["outputs"]),
         path=path, path_world=None if path is None else path.world(cfg.sim.altitude),
         path_target=None if path is None else np.asarray(rec["path_target"]))

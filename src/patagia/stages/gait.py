@@ -16,8 +16,8 @@ does not last: `model.gait.FAILED`). Lower is better; the start gait
 
 Every finished generation is checkpointed with CMA-ES's state, so
 `patagia gait --resume` continues a killed run exactly; the flights of a
-generation go on `workers` threads and the result does not depend on how
-many. At the end the run keeps the best genome (best.json, best.xml) and
+generation go on `workers` threads of the C++ loop and the result does not
+depend on how many. At the end the run keeps the best genome (best.json, best.xml) and
 report.json: the best gait's flight metrics beside its own wings locked
 (`genome.locked_wings`)."""
 
@@ -27,8 +27,6 @@ import json
 import statistics
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +41,7 @@ from ..search.cmaes import CMAES
 from ..search.optimizer import best_index
 from ..sim import metrics
 from ..sim.develop import develop, export_mjcf
-from ..sim.flight import FlightError, fly_one
+from ..sim.flight import fly_many
 from .progress import Progress
 
 STAGE = "gait"
@@ -54,30 +52,27 @@ RESUMABLE_KEYS = ("gait.generations",)
 
 
 
-@dataclass(frozen=True)
-class Judged:
-    """One gait's flight: its cost and what it was made of (None: not flown)."""
-
-    cost: float
-    flight: dict[str, Any] | None  # sim/metrics.py's flight metrics, power, end, time aloft
+def fly_gaits(genomes: list[Genome], cfg: Config, workers: int = 1
+              ) -> list[dict[str, Any] | None]:
+    """Each genome flown `gait.steps` control steps on `workers` threads of the
+    C++ loop: its flight metrics with the servo power, how it ended and its
+    time aloft (None: MuJoCo could not fly it); the same whatever `workers`."""
+    creatures = [develop(g, cfg) for g in genomes]
+    out = []
+    for c, f in zip(creatures, fly_many(creatures, cfg, cfg.gait.steps, workers), strict=True):
+        if f is None:
+            out.append(None)
+            continue
+        r = f.result
+        out.append(metrics.flight_metrics(c, f) | {
+            "power_per_kg": r.mean_power_per_kg, "end": r.end_reason,
+            "time_aloft": r.time_aloft})
+    return out
 
 
 def fly_gait(genome: Genome, cfg: Config) -> dict[str, Any] | None:
-    """`genome` flown `gait.steps` control steps: its flight metrics with the
-    servo power, how it ended and its time aloft (None: MuJoCo could not fly it)."""
-    creature = develop(genome, cfg)
-    try:
-        flight = fly_one(creature, cfg, cfg.gait.steps)
-    except FlightError:
-        return None
-    r = flight.result
-    return metrics.flight_metrics(creature, flight) | {
-        "power_per_kg": r.mean_power_per_kg, "end": r.end_reason, "time_aloft": r.time_aloft}
-
-
-def judge(genome: Genome, cfg: Config) -> Judged:
-    flight = fly_gait(genome, cfg)
-    return Judged(gait.cost(flight, cfg.gait), flight)
+    """`fly_gaits` of one genome."""
+    return fly_gaits([genome], cfg)[0]
 
 
 def gait_genome(body: Genome, x: np.ndarray, cfg: Config) -> Genome:
@@ -117,42 +112,38 @@ def search(cfg: Config, body: Genome | None, out: str | Path, seed: int = 0,
         doc = None
     write_atomic(out / "config.toml", cfg.dumps())
     opt = CMAES(x0, cfg.gait.sigma, cfg.gait.population, seed)
-    pool = ThreadPoolExecutor(max_workers=workers)
     if doc is None:  # the start stands as the best until a candidate beats it
         generation, history = 0, []
-        best_x, best_f = x0, judge(gait_genome(body, x0, cfg), cfg).cost
+        best_x, best_f = x0, gait.cost(fly_gait(gait_genome(body, x0, cfg), cfg), cfg.gait)
     else:
         generation, history, best_x, best_f = _restore(doc, opt, out)
         if generation > total:
             raise ConfigError(f"gait.generations = {total}: the run in {out} already has "
                               f"{generation} generations")
     population = cfg.gait.population
-    try:
-        with Progress("gait", total, total * population, enabled=progress,
-                      done=generation * population) as bar:
-            while generation < total:
-                t0 = time.perf_counter()
-                xs = opt.ask()
-                judged = list(pool.map(lambda x: judge(gait_genome(body, x, cfg), cfg), xs))
-                bar.advance(len(xs), generation)
-                fs = [j.cost for j in judged]
-                i = best_index(fs)
-                opt.tell(xs, fs)
-                if fs[i] < best_f:
-                    best_x, best_f = xs[i], fs[i]
-                history.append(_row(generation, fs, judged[i], time.perf_counter() - t0))
-                gait_genome(body, xs[i], cfg).save(run.generation_path(generation))
-                generation += 1
-                run.write_history(HISTORY_COLUMNS, history)
-                run.write_checkpoint(STAGE, {
-                    "generation": generation, "history": history, "optimizer": opt.state(),
-                    "best_x": [float(v) for v in best_x], "best_f": best_f})
-                bar.generation_done(generation - 1, _summary(history[-1], best_f),
-                                    history[-1]["seconds"])
-        best = gait_genome(body, best_x, cfg)
-        flown = list(pool.map(lambda g: fly_gait(g, cfg), (best, locked_wings(best))))
-    finally:
-        pool.shutdown()
+    with Progress("gait", total, total * population, enabled=progress,
+                  done=generation * population) as bar:
+        while generation < total:
+            t0 = time.perf_counter()
+            xs = opt.ask()
+            flown = fly_gaits([gait_genome(body, x, cfg) for x in xs], cfg, workers)
+            bar.advance(len(xs), generation)
+            fs = [gait.cost(f, cfg.gait) for f in flown]
+            i = best_index(fs)
+            opt.tell(xs, fs)
+            if fs[i] < best_f:
+                best_x, best_f = xs[i], fs[i]
+            history.append(_row(generation, fs, flown[i], time.perf_counter() - t0))
+            gait_genome(body, xs[i], cfg).save(run.generation_path(generation))
+            generation += 1
+            run.write_history(HISTORY_COLUMNS, history)
+            run.write_checkpoint(STAGE, {
+                "generation": generation, "history": history, "optimizer": opt.state(),
+                "best_x": [float(v) for v in best_x], "best_f": best_f})
+            bar.generation_done(generation - 1, _summary(history[-1], best_f),
+                                history[-1]["seconds"])
+    best = gait_genome(body, best_x, cfg)
+    flown = fly_gaits([best, locked_wings(best)], cfg, workers)
     report = {"cost": best_f, "generations": generation, "gait": flown[0],
               "locked": flown[1], "sink_ratio": _ratio(flown)}
     best.save(out / "best.json")
@@ -171,9 +162,10 @@ def _ratio(flown: list[dict[str, Any] | None]) -> float | None:
     return sinks[0] / sinks[1]
 
 
-def _row(generation: int, fs: list[float], best: Judged, seconds: float) -> dict[str, Any]:
+def _row(generation: int, fs: list[float], best: dict[str, Any] | None, seconds: float
+         ) -> dict[str, Any]:
     """A history row (a figure of a best that failed: None, an empty CSV cell)."""
-    f = best.flight if best.cost < gait.FAILED else {}
+    f = best if min(fs) < gait.FAILED and best is not None else {}
     return {"generation": generation, "best": min(fs), "mean": statistics.fmean(fs),
             "median": statistics.median(fs), "failures": sum(c >= gait.FAILED for c in fs),
             "best_sink": f.get("steady_sink_rate"), "best_power": f.get("power_per_kg"),
