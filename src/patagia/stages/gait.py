@@ -7,11 +7,9 @@ research options that let a stroke pay (servo.elastic, the Fourier
 controller) it found no flapper, and started from one it improved nothing
 (benchmarks/RESULTS.md). This search keeps the body and moves only the gait
 of model/gait.py: each candidate is flown `gait.steps` control steps from
-sim.speed, and costs
-
-`model.gait.cost`: the steady sink plus penalties for power above a budget
-and a Strouhal number and a root stroke below their minimums (a flight that
-does not last: `model.gait.FAILED`). Lower is better; the start gait
+sim.speed and costs `model.gait.cost`: the steady sink plus penalties for
+power above a budget and a Strouhal number and a root stroke below their
+minimums (a flight that does not last: `model.gait.FAILED`). Lower is better; the start gait
 (`model.gait.start`) stands as the best until a candidate beats it.
 
 Every finished generation is checkpointed with CMA-ES's state, so
@@ -49,7 +47,6 @@ HISTORY_COLUMNS = ["generation", "best", "mean", "median", "failures", "best_sin
                    "best_power", "best_strouhal", "best_stroke", "seconds"]
 # keys `--set` may change on --resume (everything else would change the run)
 RESUMABLE_KEYS = ("gait.generations",)
-
 
 
 def fly_gaits(genomes: list[Genome], cfg: Config, workers: int = 1
@@ -126,7 +123,8 @@ def search(cfg: Config, body: Genome | None, out: str | Path, seed: int = 0,
         while generation < total:
             t0 = time.perf_counter()
             xs = opt.ask()
-            flown = fly_gaits([gait_genome(body, x, cfg) for x in xs], cfg, workers)
+            genomes = [gait_genome(body, x, cfg) for x in xs]
+            flown = fly_gaits(genomes, cfg, workers)
             bar.advance(len(xs), generation)
             fs = [gait.cost(f, cfg.gait) for f in flown]
             i = best_index(fs)
@@ -134,7 +132,7 @@ def search(cfg: Config, body: Genome | None, out: str | Path, seed: int = 0,
             if fs[i] < best_f:
                 best_x, best_f = xs[i], fs[i]
             history.append(_row(generation, fs, flown[i], time.perf_counter() - t0))
-            gait_genome(body, xs[i], cfg).save(run.generation_path(generation))
+            genomes[i].save(run.generation_path(generation))
             generation += 1
             run.write_history(HISTORY_COLUMNS, history)
             run.write_checkpoint(STAGE, {
