@@ -18,7 +18,7 @@ import pytest
 from patagia import cli
 from patagia.model import gait
 from patagia.model.config import Config, preset
-from patagia.model.genome import Genome
+from patagia.model.genome import Genome, locked_wings
 from patagia.stages import gait as stage
 
 EX = Path(__file__).resolve().parents[1] / "examples"
@@ -61,6 +61,37 @@ def test_a_two_point_gait_moves_theta_and_psi_in_phase_or_antiphase():
         gait.apply(_body(cfg), np.zeros(3), 2, cfg.genome.cycle)
     with pytest.raises(ValueError, match="control points"):
         gait.apply(_body(cfg), x, 3, cfg.genome.cycle)
+
+
+def test_a_gait_moves_about_the_bodys_pose_and_holds_the_rest_there():
+    """An evolved body's wings are folded by their controllers' means (ψ most):
+    the gait keeps that planform, so x = 0 is the body with its wings locked."""
+    cfg = preset("patagia", "gait")
+    body = Genome.load(EX / "default_seed13_w15.json", cfg.genome)  # 8 segments, 4 points
+    d = body.to_dict()
+    poses = [(float(np.mean(s["theta_controller"])), float(np.mean(s["psi_controller"])))
+             for s in d["segments"]]
+    assert max(abs(p) for pose in poses for p in pose) > 0.5  # a pose far from mid-range
+    still = gait.apply(d, np.zeros(gait.size(4)), 4, cfg.genome.cycle)
+    locked = Genome.from_dict(still, cfg.genome)
+    for key in ("theta_controller", "psi_controller"):
+        assert np.concatenate([getattr(s, key) for s in locked.segments]) == pytest.approx(
+            np.concatenate([getattr(s, key) for s in locked_wings(body).segments]))
+    for points, size in ((4, gait.size(4)), (2, gait.size(2))):
+        x = np.zeros(size)
+        x[1:3] = [0.2, 0.1]
+        moved = gait.apply(d, x, points, cfg.genome.cycle)["segments"]
+        theta0, psi0 = poses[0]
+        if points == 4:
+            assert moved[0]["theta_controller"] == pytest.approx(
+                np.clip(theta0 + 0.2 * gait.SIN + 0.1 * gait.COS, -1, 1))
+            assert moved[0]["psi_controller"] == pytest.approx([psi0] * 4)
+        else:
+            assert moved[0]["theta_controller"] == pytest.approx(
+                np.clip([theta0 + 0.1 + 0.2, theta0 + 0.1 - 0.2], -1, 1))
+        for s, (theta, psi) in zip(moved[gait.SEGMENTS:], poses[gait.SEGMENTS:], strict=True):
+            assert s["theta_controller"] == pytest.approx([theta] * points)
+            assert s["psi_controller"] == pytest.approx([psi] * points)
 
 
 def test_the_start_is_a_root_stroke_at_a_03_s_cycle_with_the_bodys_tail():

@@ -4,13 +4,18 @@ search"): a body's wing gait as a vector in [-1, 1], the body kept.
 Plain data: a genome's dict in, a genome's dict out; no physics.
 
 - x[0]: the cycle, from genome.cycle's lower to its upper bound;
-- per wing segment, of the first SEGMENTS (outer segments are held still):
-  - 4 control points: θ = m + a·sin + b·cos at the points, a stroke and a
-    feather in quadrature (a sinusoid under `sim.controller = "fourier"`,
-    where eq. 1 would stop the joint at each point); ψ held at 0;
-  - 2 control points: θ = m ± a and ψ = m' ± a', in phase or antiphase;
+- per wing segment, of the first SEGMENTS (outer segments are held at their
+  pose):
+  - 4 control points: θ = θ̄ + m + a·sin + b·cos at the points, a stroke and
+    a feather in quadrature (a sinusoid under `sim.controller = "fourier"`,
+    where eq. 1 would stop the joint at each point); ψ held at ψ̄;
+  - 2 control points: θ = θ̄ + m ± a and ψ = ψ̄ + m' ± a', in phase or
+    antiphase;
 - x[-1]: the tail bend, ±BEND rad.
 
+θ̄ and ψ̄ are the body's pose: each joint's cycle mean in the genome given
+(`genome.controller_mean`, the pose `--lock-wings` holds), so the search
+flies the wing's planform as bred and x = 0 is the body's own glide.
 Values are controller outputs (−1..1: each joint's range), clipped there.
 
 `cost` is what the search minimises for one flight's metrics (sim/metrics.py's
@@ -28,6 +33,8 @@ import copy
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from .genome import controller_mean
 
 if TYPE_CHECKING:
     from .config import GaitConfig
@@ -57,8 +64,8 @@ def size(points: int) -> int:
 def apply(body: dict[str, Any], x: np.ndarray, points: int,
           cycle: tuple[float, float]) -> dict[str, Any]:
     """The genome dict `body` with the gait of `x` (`size(points)` values, clipped
-    to [-1, 1]) on its first SEGMENTS wing segments; every other wing joint's
-    controller is held at 0 (its pose mid-range); `cycle`: genome.cycle's range."""
+    to [-1, 1]) about its pose on its first SEGMENTS wing segments; every other
+    wing joint is held at its pose; `cycle`: genome.cycle's range."""
     if points not in POINTS:
         raise ValueError(f"a gait has {' or '.join(map(str, POINTS))} control points, "
                          f"not {points}")
@@ -68,17 +75,19 @@ def apply(body: dict[str, Any], x: np.ndarray, points: int,
     d = copy.deepcopy(body)
     d["control_points"] = points
     d["cycle"] = cycle[0] + (x[0] + 1) / 2 * round(cycle[1] - cycle[0], 12)
-    for s in d["segments"]:
-        s["psi_controller"] = s["theta_controller"] = [0.0] * points
+    poses = [(controller_mean(s["theta_controller"]), controller_mean(s["psi_controller"]))
+             for s in d["segments"]]
+    for s, (theta, psi) in zip(d["segments"], poses, strict=True):
+        s["theta_controller"], s["psi_controller"] = [theta] * points, [psi] * points
     k = 1
-    for s in d["segments"][:SEGMENTS]:
+    for s, (theta, psi) in zip(d["segments"][:SEGMENTS], poses, strict=False):
         if points == 4:
             a, b, m = x[k:k + 3]
-            s["theta_controller"] = np.clip(m + a * SIN + b * COS, -1, 1).tolist()
+            s["theta_controller"] = np.clip(theta + m + a * SIN + b * COS, -1, 1).tolist()
         else:
             a, m, ap, mp = x[k:k + 4]
-            s["theta_controller"] = np.clip([m + a, m - a], -1, 1).tolist()
-            s["psi_controller"] = np.clip([mp + ap, mp - ap], -1, 1).tolist()
+            s["theta_controller"] = np.clip([theta + m + a, theta + m - a], -1, 1).tolist()
+            s["psi_controller"] = np.clip([psi + mp + ap, psi + mp - ap], -1, 1).tolist()
         k += per_segment(points)
     d["tail"]["bend"] = float(x[-1]) * BEND
     return d
@@ -86,7 +95,8 @@ def apply(body: dict[str, Any], x: np.ndarray, points: int,
 
 def start(body: dict[str, Any], points: int) -> np.ndarray:
     """Where a search starts: a 0.3 s cycle (of Table 1's 0.2-0.6 s) and a root
-    stroke of half the θ range, the other segments still, the body's tail bend."""
+    stroke of half the θ range about the body's pose, the other segments held
+    at theirs, the body's tail bend."""
     x0 = np.zeros(size(points))
     x0[0], x0[1] = -0.5, 0.5
     x0[-1] = np.clip(body["tail"]["bend"] / BEND, -1.0, 1.0)
