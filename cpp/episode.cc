@@ -29,6 +29,11 @@ std::mutex guard_mutex;
 int guard_depth = 0;
 void (*saved_handler)(const char*) = nullptr;
 void (*saved_warning)(const char*) = nullptr;
+// MuJoCo times its pipeline's stages through mjcb_time, which the mujoco
+// Python package sets; nothing in the core reads those timers, and the
+// clock calls cost about 1 µs a substep (2.5% of an evolved creature's), so
+// the callback is off while the core runs (bare mj_step's benchmark too).
+mjfTime saved_time = nullptr;
 
 struct DataDeleter {
   void operator()(mjData* d) const { mj_deleteData(d); }
@@ -146,8 +151,10 @@ ErrorGuard::ErrorGuard() {
   if (guard_depth++ == 0) {
     saved_handler = mju_user_error;
     saved_warning = mju_user_warning;
+    saved_time = mjcb_time;
     mju_user_error = throw_mujoco_error;
     mju_user_warning = quiet_warning;
+    mjcb_time = nullptr;
   }
   previous_ = saved_handler;
 }
@@ -157,6 +164,7 @@ ErrorGuard::~ErrorGuard() {
   if (--guard_depth == 0) {
     mju_user_error = previous_;
     mju_user_warning = saved_warning;
+    mjcb_time = saved_time;
   }
 }
 

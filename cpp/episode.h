@@ -183,7 +183,8 @@ std::vector<double> aero_wrench(const Creature& creature, const double* qpos,
 // uses at the rest pose, and the measure of how it changes in flight.
 std::vector<double> film_exposure_at(const Creature& creature, const double* qpos);
 
-// Routes mju_user_error to a C++ exception while alive (restores on exit).
+// While alive: mju_user_error raises a C++ exception, MuJoCo's warnings are
+// quiet and its stage timers (mjcb_time) are off; all restored on exit.
 class ErrorGuard {
  public:
   ErrorGuard();

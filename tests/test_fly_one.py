@@ -116,3 +116,18 @@ def test_fly_many_gives_fly_ones_flights_on_any_number_of_threads(cfg):
             for f in ("time", "qpos", "qvel", "joint_target", "energy", "tail"):
                 assert np.array_equal(getattr(a, f), getattr(b, f)), f
             assert a.result.metrics() == b.result.metrics()
+
+
+def test_a_flight_leaves_mujocos_callbacks_as_it_found_them(creature, cfg):
+    """The core turns MuJoCo's stage timers (mjcb_time, set by the mujoco
+    package) off while it flies, and its error and warning handlers over:
+    after a flight, on any number of threads, each is back as it was."""
+    import ctypes
+    from pathlib import Path
+
+    import mujoco
+    lib = ctypes.CDLL(str(next(Path(mujoco.__file__).parent.glob("libmujoco.so*"))))
+    names = ("mjcb_time", "mju_user_error", "mju_user_warning")
+    before = [ctypes.c_void_p.in_dll(lib, n).value for n in names]
+    fly([creature] * 3, episode_settings(cfg, steps=5), threads=2)
+    assert [ctypes.c_void_p.in_dll(lib, n).value for n in names] == before
