@@ -94,6 +94,51 @@ def test_a_gait_moves_about_the_bodys_pose_and_holds_the_rest_there():
             assert s["psi_controller"] == pytest.approx([psi] * points)
 
 
+def test_a_shaped_gait_moves_each_segments_length_and_sweep_within_range():
+    cfg = preset("patagia", "gait")
+    body = _body(cfg)
+    n = len(body["segments"])
+    ranges = {"length": cfg.genome.segment_length, "psi": cfg.genome.psi}
+    gait_x = np.zeros(gait.size(4))
+    gait_x[1:4] = [0.4, -0.2, 0.1]
+    shape_x = np.zeros(gait.SHAPE * n)
+    shape_x[0], shape_x[1] = -0.25, 0.1      # the root: shorter, swept further
+    shape_x[2] = 1.0                         # the next: as long as the range allows
+    d = gait.apply(body, np.concatenate([gait_x, shape_x]), 4, cfg.genome.cycle, ranges)
+    lo, hi = cfg.genome.segment_length
+    plo, phi = cfg.genome.psi
+    root, body_root = d["segments"][0], body["segments"][0]
+    assert root["length"] == pytest.approx(body_root["length"] - 0.25 * (hi - lo))
+    assert root["psi"] == pytest.approx(min(phi, body_root["psi"] + 0.1 * (phi - plo)))
+    assert d["segments"][1]["length"] == hi
+    for s, b in zip(d["segments"][2:], body["segments"][2:], strict=True):
+        assert (s["length"], s["psi"]) == (b["length"], b["psi"])  # their x are 0
+    # the gait is the same as without the shape
+    plain = gait.apply(body, gait_x, 4, cfg.genome.cycle)
+    assert [s["theta_controller"] for s in d["segments"]] == \
+        [s["theta_controller"] for s in plain["segments"]]
+    Genome.from_dict(d, cfg.genome)
+    x0 = gait.start(body, 4, shaped=True)
+    assert x0.size == gait.size(4, n) and not x0[gait.size(4):].any()  # the body as it is
+    with pytest.raises(ValueError, match="with its shape"):
+        gait.apply(body, gait_x, 4, cfg.genome.cycle, ranges)
+
+
+def test_a_shaped_search_resumes_to_its_uninterrupted_result(tmp_path):
+    shaped = [*SMALL, "--set", "gait.shape=true", "--seed", "2"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert cli.main(["gait", str(BODY), "--out", str(a), "--set", "gait.generations=3",
+                     *shaped]) == 0
+    assert cli.main(["gait", str(BODY), "--out", str(b), "--set", "gait.generations=2",
+                     *shaped]) == 0
+    assert cli.main(["gait", "--out", str(b), "--resume", "--set", "gait.generations=3",
+                     "--quiet"]) == 0
+    assert _history(a) == _history(b)
+    assert (a / "best.json").read_text() == (b / "best.json").read_text()
+    start = json.loads((a / "gait.json").read_text())["start"]
+    assert len(start) == gait.size(4, len(Genome.load(BODY).segments))
+
+
 def test_the_start_is_a_root_stroke_at_a_03_s_cycle_with_the_bodys_tail():
     cfg = preset("patagia", "gait")
     body = _body(cfg)

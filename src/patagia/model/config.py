@@ -199,6 +199,9 @@ class GaitConfig:
     power_budget: float = field(default=180.0, metadata=_rng(0.0, 1e9))  # W/kg
     min_strouhal: float = field(default=0.22, metadata=_rng(0.0, 10.0))
     min_stroke: float = field(default=32.0, metadata=_rng(0.0, 180.0))  # degrees
+    # research option (off: the body is kept): the search also moves each wing
+    # segment's length and neutral sweep ψ about the body's (model/gait.py)
+    shape: bool = False
 
 
 @dataclass

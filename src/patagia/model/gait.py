@@ -11,7 +11,10 @@ Plain data: a genome's dict in, a genome's dict out; no physics.
     where eq. 1 would stop the joint at each point); ψ held at ψ̄;
   - 2 control points: θ = θ̄ + m ± a and ψ = ψ̄ + m' ± a', in phase or
     antiphase;
-- x[-1]: the tail bend, ±BEND rad.
+- x[-1] of the gait: the tail bend, ±BEND rad;
+- with `gait.shape` (a research option), after the gait, for every wing
+  segment: its length and its neutral sweep ψ, each about the body's value by
+  up to its whole range (`genome.segment_length`, `genome.psi`), clipped to it.
 
 θ̄ and ψ̄ are the body's pose: each joint's cycle mean in the genome given
 (`genome.controller_mean`, the pose `--lock-wings` holds), so the search
@@ -42,6 +45,7 @@ if TYPE_CHECKING:
 SEGMENTS = 4  # the wing segments whose gait is searched, from the root
 POINTS = (2, 4)  # the control points a gait can have
 BEND = 0.5  # rad: the tail bend's search range, ±
+SHAPE = 2   # values per wing segment with `gait.shape`: its length, its neutral ψ
 # the 4-point stroke and feather shapes, at the control points
 SIN = np.array([0.0, 1.0, 0.0, -1.0])
 COS = np.array([1.0, 0.0, -1.0, 0.0])
@@ -56,23 +60,36 @@ def per_segment(points: int) -> int:
     return 3 if points == 4 else 4
 
 
-def size(points: int) -> int:
-    """The length of a gait vector: the cycle, SEGMENTS segments, the tail bend."""
-    return 2 + per_segment(points) * SEGMENTS
+def size(points: int, shaped: int = 0) -> int:
+    """The length of a gait vector: the cycle, SEGMENTS segments, the tail bend,
+    then SHAPE values for each of `shaped` wing segments (0: the gait alone)."""
+    return 2 + per_segment(points) * SEGMENTS + SHAPE * shaped
 
 
 def apply(body: dict[str, Any], x: np.ndarray, points: int,
-          cycle: tuple[float, float]) -> dict[str, Any]:
+          cycle: tuple[float, float],
+          shape: dict[str, tuple[float, float]] | None = None) -> dict[str, Any]:
     """The genome dict `body` with the gait of `x` (`size(points)` values, clipped
     to [-1, 1]) about its pose on its first SEGMENTS wing segments; every other
-    wing joint is held at its pose; `cycle`: genome.cycle's range."""
+    wing joint is held at its pose; `cycle`: genome.cycle's range. With `shape`
+    (the ranges of "length" and "psi") x also holds each wing segment's
+    SHAPE values, which move it about the body's."""
     if points not in POINTS:
         raise ValueError(f"a gait has {' or '.join(map(str, POINTS))} control points, "
                          f"not {points}")
     x = np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0)
-    if x.shape != (size(points),):
-        raise ValueError(f"a {points}-point gait has {size(points)} values, not {x.size}")
+    shaped = len(body["segments"]) if shape is not None else 0
+    if x.shape != (size(points, shaped),):
+        raise ValueError(f"a {points}-point gait{' with its shape' if shaped else ''} has "
+                         f"{size(points, shaped)} values, not {x.size}")
     d = copy.deepcopy(body)
+    if shape is not None:
+        moves = x[size(points):].reshape(shaped, SHAPE)
+        for s, move in zip(d["segments"], moves, strict=True):
+            for key, v in zip(("length", "psi"), move, strict=True):
+                lo, hi = shape[key]
+                s[key] = float(np.clip(s[key] + v * (hi - lo), lo, hi))
+        x = x[:size(points)]
     d["control_points"] = points
     d["cycle"] = cycle[0] + (x[0] + 1) / 2 * round(cycle[1] - cycle[0], 12)
     poses = [(controller_mean(s["theta_controller"]), controller_mean(s["psi_controller"]))
@@ -93,13 +110,13 @@ def apply(body: dict[str, Any], x: np.ndarray, points: int,
     return d
 
 
-def start(body: dict[str, Any], points: int) -> np.ndarray:
+def start(body: dict[str, Any], points: int, shaped: bool = False) -> np.ndarray:
     """Where a search starts: a 0.3 s cycle (of Table 1's 0.2-0.6 s) and a root
     stroke of half the θ range about the body's pose, the other segments held
-    at theirs, the body's tail bend."""
-    x0 = np.zeros(size(points))
+    at theirs, the body's tail bend (and, `shaped`, the body's own shape)."""
+    x0 = np.zeros(size(points, len(body["segments"]) if shaped else 0))
     x0[0], x0[1] = -0.5, 0.5
-    x0[-1] = np.clip(body["tail"]["bend"] / BEND, -1.0, 1.0)
+    x0[size(points) - 1] = np.clip(body["tail"]["bend"] / BEND, -1.0, 1.0)
     return x0
 
 

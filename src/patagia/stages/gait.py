@@ -6,7 +6,8 @@ Stage 1's GA evolves body and gait together from random genomes; with the
 research options that let a stroke pay (servo.elastic, the Fourier
 controller) it found no flapper, and started from one it improved nothing
 (benchmarks/RESULTS.md). This search keeps the body and moves only the gait
-of model/gait.py: each candidate is flown `gait.steps` control steps from
+of model/gait.py (with the research option `gait.shape`, each wing segment's
+length and neutral sweep too): each candidate is flown `gait.steps` control steps from
 sim.speed and costs `model.gait.cost`: the steady sink plus penalties for
 power above a budget and a Strouhal number and a root stroke below their
 minimums (a flight that does not last: `model.gait.FAILED`). Lower is better; the start gait
@@ -73,9 +74,17 @@ def fly_gait(genome: Genome, cfg: Config) -> dict[str, Any] | None:
 
 
 def gait_genome(body: Genome, x: np.ndarray, cfg: Config) -> Genome:
-    """`body` with the gait of vector `x` (model/gait.py)."""
-    d = gait.apply(body.to_dict(), x, cfg.gait.points, cfg.genome.cycle)
+    """`body` with the gait of vector `x` (model/gait.py), and its shape under
+    `gait.shape`."""
+    shape = ({"length": cfg.genome.segment_length, "psi": cfg.genome.psi}
+             if cfg.gait.shape else None)
+    d = gait.apply(body.to_dict(), x, cfg.gait.points, cfg.genome.cycle, shape)
     return Genome.from_dict(d, cfg.genome)
+
+
+def vector_size(body: Genome, cfg: Config) -> int:
+    """The length of the search's vectors for `body` under `cfg`."""
+    return gait.size(cfg.gait.points, len(body.segments) if cfg.gait.shape else 0)
 
 
 # ------------------------------------------------------------------ driver
@@ -100,7 +109,7 @@ def search(cfg: Config, body: Genome | None, out: str | Path, seed: int = 0,
     else:
         if body is None:
             raise ValueError("a new gait search needs a body")
-        x0 = gait.start(body.to_dict(), cfg.gait.points)
+        x0 = gait.start(body.to_dict(), cfg.gait.points, cfg.gait.shape)
         gait_genome(body, x0, cfg)  # refuse a body the gait cannot be put on, before `out`
         run = RunDir.create(out, STAGE, seed, overwrite=overwrite, lock=True)
         write_atomic(out / "gait.json", json.dumps(
@@ -190,9 +199,9 @@ def _read_start(out: Path, cfg: Config) -> tuple[Genome, np.ndarray]:
         x0 = np.array(doc["start"], dtype=np.float64)
     except (KeyError, TypeError, ValueError, GenomeError) as e:
         raise RunDirError(f"{path}: not a gait search's start: {e}") from None
-    if x0.shape != (gait.size(cfg.gait.points),):
+    if x0.shape != (vector_size(body, cfg),):
         raise RunDirError(f"{path}: start has {x0.size} values, expected "
-                          f"{gait.size(cfg.gait.points)}")
+                          f"{vector_size(body, cfg)}")
     return body, x0
 
 
