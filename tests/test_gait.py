@@ -139,6 +139,24 @@ def test_a_shaped_search_resumes_to_its_uninterrupted_result(tmp_path):
     assert len(start) == gait.size(4, len(Genome.load(BODY).segments))
 
 
+def test_a_body_bred_with_its_wings_held_takes_a_gait(tmp_path):
+    """A glider bred with one control point (`genome.control_points = [1, 1]`:
+    every joint held) is a body the search takes: its gait is replaced."""
+    d = json.loads(BODY.read_text())
+    d["control_points"] = 1
+    for s in d["segments"]:
+        s["theta_controller"], s["psi_controller"] = [0.1], [-0.2]
+    held = tmp_path / "held.json"
+    held.write_text(json.dumps(d))
+    out = tmp_path / "run"
+    assert cli.main(["gait", str(held), "--out", str(out), "--set", "gait.generations=1",
+                     *SMALL]) == 0
+    best = json.loads((out / "best.json").read_text())
+    assert best["control_points"] == 4
+    assert best["segments"][0]["psi_controller"] == pytest.approx([-0.2] * 4)  # its pose
+    assert Genome.load(out / "best.json").control_points == 4  # valid under Table 1's ranges
+
+
 def test_the_start_is_a_root_stroke_at_a_03_s_cycle_with_the_bodys_tail():
     cfg = preset("patagia", "gait")
     body = _body(cfg)
