@@ -452,9 +452,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                   "stage2.population": 24, "stage2.generations": 150,
                   "stage2.tail_motion_weight": 5.0, "stage2.validation_paths": 10},
         # the research options without which no gait beat its own glide by more
-        # than 4% (benchmarks/RESULTS.md, docs/model.md "Gait search")
-        # a body's own gait is replaced, so a body of any number of control
-        # points is taken (1: a glider bred with its wings held)
+        # than 4% (benchmarks/RESULTS.md, docs/model.md "Gait search"); and, as a
+        # body's own gait is replaced, a body of any number of control points
+        # (1: a glider bred with its wings held)
         "gait": {"sim.controller": "fourier", "servo.elastic": 1.0,
                  "servo.torque_limit": 50.0, "genome.spar_hollow": 0.75, "sim.speed": 22.0,
                  "genome.control_points": (1, 6)},
